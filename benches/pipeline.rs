@@ -1,0 +1,153 @@
+//! `make bench`: throughput and latency figures of the pipeline, printed as a table with
+//! the goals beside them. Timings are medians of repeated runs in one process; compare
+//! them as ratios on the same machine.
+//!
+//! Uses Sponza from ../shared/scenes when present (as the issues ask), the Cornell box
+//! otherwise.
+
+use pbgi::surfelize::{SurfelDensity, SurfelizeParams, surfelize};
+use pbgi_formats::container::{InputRecord, Provenance};
+use pbgi_formats::surfels_archive::{self, SurfelInfo, SurfelsArchive};
+use pbgi_formats::{Archive, Fingerprint, OpenOptions, scene_load};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Records the wall time of each phase an algorithm reports.
+struct PhaseTimer {
+    phases: std::sync::Mutex<Vec<(String, Instant)>>,
+}
+
+impl PhaseTimer {
+    fn new() -> Self {
+        PhaseTimer { phases: std::sync::Mutex::new(Vec::new()) }
+    }
+
+    /// `name time, …` of the phases so far, ending now.
+    fn report(&self) -> String {
+        let phases = self.phases.lock().expect("timer lock");
+        let now = Instant::now();
+        (0..phases.len())
+            .map(|i| {
+                let end = phases.get(i + 1).map_or(now, |p| p.1);
+                format!("{} {:.2}s", phases[i].0, (end - phases[i].1).as_secs_f64())
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+impl pbgi::progress::Progress for PhaseTimer {
+    fn phase(&self, name: &str, _total: u64) {
+        self.phases.lock().expect("timer lock").push((name.to_owned(), Instant::now()));
+    }
+    fn advance(&self, _units: u64) {}
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = Instant::now();
+    let r = f();
+    (r, t.elapsed().as_secs_f64())
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_owned()
+}
+
+/// A scene.toml for Sponza in a scratch folder, or the Cornell box.
+fn bench_scene(scratch: &Path) -> (String, PathBuf) {
+    let sponza = root().join("../shared/scenes/sponza-dabrovic/sponza.obj");
+    if sponza.exists() {
+        let toml = scratch.join("scene.toml");
+        let obj = sponza.canonicalize().expect("sponza path");
+        std::fs::write(&toml, format!("[[geometry]]\nobj = {:?}\n", obj.display().to_string()))
+            .expect("write scene.toml");
+        ("sponza".into(), toml)
+    } else {
+        eprintln!("note: ../shared/scenes/sponza-dabrovic not found; benchmarking the Cornell box instead");
+        ("cornell-box".into(), root().join("scenes/cornell-box/scene.toml"))
+    }
+}
+
+fn main() {
+    let threads = rayon::current_num_threads();
+    println!("pbgi bench — {threads} threads, release build");
+    let scratch = tempfile::tempdir().expect("scratch dir");
+    let (name, toml) = bench_scene(scratch.path());
+    let (loaded, load_s) = time(|| scene_load::load(&toml).expect("bench scene loads"));
+    println!("load {name}: {} triangles in {:.3} s", loaded.scene.mesh.len(), load_s);
+
+    // Surfelize throughput.
+    let mut last = None;
+    // PBGI_BENCH_QUICK=1 skips the 10 M cloud (and so the 10 M open timings).
+    let quick = std::env::var_os("PBGI_BENCH_QUICK").is_some();
+    let sizes: &[(u64, usize)] = if quick { &[(1_000_000, 3)] } else { &[(1_000_000, 3), (10_000_000, 1)] };
+    for &(count, runs) in sizes {
+        let params = SurfelizeParams { density: SurfelDensity::Count(count), ..SurfelizeParams::default() };
+        let mut times = Vec::new();
+        let mut phases = String::new();
+        for _ in 0..runs {
+            let timer = PhaseTimer::new();
+            let (r, s) = time(|| surfelize(loaded.scene.mesh.view(), &loaded.scene.materials, &params, &timer));
+            times.push(s);
+            phases = timer.report();
+            last = Some(r.expect("surfelize succeeds"));
+        }
+        let t = median(times);
+        println!(
+            "surfelize {name} {:>3} M surfels: {:.2} s (median of {runs}) = {:.2} M surfels/s   goal >= 2 M/s",
+            count / 1_000_000,
+            t,
+            count as f64 / t / 1e6
+        );
+        println!("    phases of the last run: {phases}");
+    }
+
+    // Opening a 10 M-surfel archive.
+    let (surfels, stats) = last.expect("a cloud was made");
+    let info = SurfelInfo {
+        count: surfels.len() as u64,
+        bounds_min: [0.0; 3],
+        bounds_max: [0.0; 3],
+        total_area: stats.total_area,
+        surfel_radius: stats.surfel_radius,
+        r_max: stats.r_max,
+        seed: 1,
+        candidate_ratio: SurfelizeParams::default().candidate_ratio,
+        candidates: stats.candidates,
+        tiles: stats.tiles,
+        material_count: loaded.scene.materials.len() as u32,
+        triangle_count: loaded.scene.mesh.len() as u64,
+    };
+    let path = scratch.path().join("surfels.pbgi");
+    let prov =
+        Provenance { inputs: vec![InputRecord { role: "scene".into(), path: "-".into(), fingerprint: [0; 16] }] };
+    let (bytes, write_s) = time(|| {
+        surfels_archive::write(&path, surfels.view(), &info, Fingerprint::default(), "", &prov, "bench").expect("write")
+    });
+    drop(surfels);
+    println!("write {} surfels: {:.1} MB in {:.3} s", info.count, bytes as f64 / 1e6, write_s);
+    let no_sum = OpenOptions { verify_checksum: false };
+    let container: Vec<f64> = (0..21).map(|_| time(|| Archive::open(&path, &no_sum).expect("open")).1).collect();
+    let validated: Vec<f64> = (0..21).map(|_| time(|| SurfelsArchive::open(&path, &no_sum).expect("open")).1).collect();
+    let checksum: Vec<f64> =
+        (0..5).map(|_| time(|| Archive::open(&path, &OpenOptions::default()).expect("open")).1).collect();
+    let (c, v, k) = (median(container), median(validated), median(checksum));
+    println!(
+        "open {} surfels, checksum skipped: container {:.3} ms, with index validation {:.2} ms   goal < 50 ms",
+        info.count,
+        c * 1e3,
+        v * 1e3
+    );
+    println!(
+        "open {} surfels with checksum: {:.1} ms (checksum costs {:.1} ms, {:.1} GB/s)",
+        info.count,
+        k * 1e3,
+        (k - c) * 1e3,
+        bytes as f64 / (k - c).max(1e-9) / 1e9
+    );
+}

@@ -1,0 +1,29 @@
+//! pbgi-formats — everything that touches a file: the archive container every stage
+//! writes and reads (DESIGN.md §3), one module per archive kind, the scene description
+//! (`scene.toml`, `shots.toml`) and OBJ/MTL loading.
+//!
+//! The algorithms in the `pbgi` crate never see a file: stages open archives here, hand
+//! the columns (borrowed straight from the memory map) to `pbgi`, and write the results
+//! back through [`container::ArchiveWriter`].
+
+// `!(x > 0.0)` is how this code rejects NaN together with out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+#[cfg(target_endian = "big")]
+compile_error!("pbgi archives are little-endian and read in place; big-endian hosts are not supported");
+
+pub mod container;
+pub mod fingerprint;
+pub mod inspect;
+pub mod obj;
+pub mod ply;
+pub mod scene_archive;
+pub mod scene_desc;
+pub mod scene_load;
+pub mod shots;
+pub mod stored;
+pub mod surfels_archive;
+mod toml_reader;
+
+pub use container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions};
+pub use fingerprint::Fingerprint;

@@ -1,0 +1,130 @@
+//! `scene.pbgi`: the triangles, materials and lights of a scene, everything later stages
+//! need to build a BVH and shade without reading OBJ again.
+//!
+//! | section | type | what |
+//! |---|---|---|
+//! | `tri_position` | f32 × 9 | the three vertices of each triangle |
+//! | `tri_normal` | f32 × 9 | unit shading normal per vertex |
+//! | `tri_uv` | f32 × 6 | texture coordinates per vertex |
+//! | `tri_material` | u32 | index into `materials` |
+//! | `materials` | rkyv `Vec<StoredMaterial>` | |
+//! | `lights` | rkyv `Vec<StoredLight>` | explicit lights (emissive triangles are found by material) |
+//! | `info` | rkyv [`SceneInfo`] | name, bounds, area, counts |
+
+use crate::container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions, Provenance};
+use crate::fingerprint::Fingerprint;
+use crate::stored::{StoredLight, StoredMaterial};
+use pbgi::light::Light;
+use pbgi::material::Material;
+use pbgi::scene::{Scene, Triangles};
+use std::path::Path;
+
+pub const VERSION: u32 = 1;
+
+#[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
+pub struct SceneInfo {
+    pub name: String,
+    pub bounds_min: [f32; 3],
+    pub bounds_max: [f32; 3],
+    pub total_area: f64,
+    pub triangles: u64,
+    /// Degenerate or zero-area input triangles left out.
+    pub degenerate_skipped: u64,
+}
+
+/// Writes `scene.pbgi` atomically; returns its size.
+pub fn write(
+    path: &Path,
+    scene: &Scene,
+    info: &SceneInfo,
+    fingerprint: Fingerprint,
+    params: &str,
+    provenance: &Provenance,
+    creator: &str,
+) -> Result<u64, ArchiveError> {
+    build(scene, info, fingerprint, params, provenance, creator, crate::container::creator_version())?
+        .write_atomic(path)
+}
+
+/// The archive writer for `scene`, borrowing its columns.
+pub fn build<'a>(
+    scene: &'a Scene,
+    info: &SceneInfo,
+    fingerprint: Fingerprint,
+    params: &str,
+    provenance: &Provenance,
+    creator: &str,
+    creator_version: &str,
+) -> Result<ArchiveWriter<'a>, ArchiveError> {
+    let mut w = ArchiveWriter::new(ArchiveKind::Scene, creator, creator_version, fingerprint, params, provenance)?;
+    w.column("tri_position", &scene.mesh.positions);
+    w.column("tri_normal", &scene.mesh.normals);
+    w.column("tri_uv", &scene.mesh.uvs);
+    w.column("tri_material", &scene.mesh.material);
+    let materials: Vec<StoredMaterial> = scene.materials.iter().map(StoredMaterial::from_material).collect();
+    let lights: Vec<StoredLight> = scene.lights.iter().map(StoredLight::from_light).collect();
+    w.meta("materials", &materials)?;
+    w.meta("lights", &lights)?;
+    w.meta("info", info)?;
+    Ok(w)
+}
+
+/// An open `scene.pbgi`: triangle columns borrowed from the map, small tables decoded.
+pub struct SceneArchive {
+    pub archive: Archive,
+    pub materials: Vec<Material>,
+    pub lights: Vec<Light>,
+    pub info: SceneInfo,
+}
+
+impl SceneArchive {
+    pub fn open(path: &Path, opts: &OpenOptions) -> Result<Self, ArchiveError> {
+        let archive = Archive::open_kind(path, ArchiveKind::Scene, opts)?;
+        let materials = archive
+            .meta::<Vec<StoredMaterial>>("materials")?
+            .iter()
+            .map(|m| m.to_material())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| archive.invalid(e))?;
+        let lights = archive
+            .meta::<Vec<StoredLight>>("lights")?
+            .iter()
+            .map(|l| l.to_light())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| archive.invalid(e))?;
+        let info = archive.meta_owned::<SceneInfo>("info")?;
+        let s = SceneArchive { archive, materials, lights, info };
+        s.validate()?;
+        Ok(s)
+    }
+
+    pub fn triangles(&self) -> Triangles<'_> {
+        // Columns were checked by `validate` on open.
+        Triangles {
+            positions: self.archive.column("tri_position").unwrap_or(&[]),
+            normals: self.archive.column("tri_normal").unwrap_or(&[]),
+            uvs: self.archive.column("tri_uv").unwrap_or(&[]),
+            material: self.archive.column("tri_material").unwrap_or(&[]),
+        }
+    }
+
+    fn validate(&self) -> Result<(), ArchiveError> {
+        let a = &self.archive;
+        let n = a.column::<[glam::Vec3; 3]>("tri_position")?.len();
+        let normals = a.column::<[glam::Vec3; 3]>("tri_normal")?.len();
+        let uvs = a.column::<[glam::Vec2; 3]>("tri_uv")?.len();
+        let material = a.column::<u32>("tri_material")?;
+        if normals != n || uvs != n || material.len() != n || self.info.triangles != n as u64 {
+            return Err(a.invalid(format!(
+                "triangle columns disagree: {n} positions, {normals} normals, {uvs} uvs, {} materials, info says {}",
+                material.len(),
+                self.info.triangles
+            )));
+        }
+        let count = self.materials.len();
+        if let Some((t, m)) = material.iter().enumerate().find(|&(_, &m)| m as usize >= count) {
+            return Err(a.invalid(format!("triangle {t} names material {m} of {count}")));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,25 @@
+//! pbgi — point-based global illumination, the algorithms.
+//!
+//! This crate holds every computation of the pipeline as plain functions over columns
+//! (structure of arrays): no file formats and no argument parsing live here, so each
+//! algorithm can be tested against closed forms without touching a file. The archive
+//! formats are in `pbgi-formats`, the stage binaries in `pbgi-stages`; see DESIGN.md §2.
+
+// `!(x > 0.0)` is how this code rejects NaN together with out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod bounds;
+pub mod light;
+pub mod material;
+pub mod morton;
+pub mod progress;
+pub mod radix_sort;
+pub mod rng;
+pub mod sample_elimination;
+pub mod sampling;
+pub mod scene;
+pub mod surfelize;
+pub mod triangle;
+
+/// Linear RGB, one `f32` per channel (radiance, reflectance, power).
+pub type Rgb = glam::Vec3;

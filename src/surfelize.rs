@@ -1,0 +1,401 @@
+//! Turning triangles into a point cloud of surfels (oriented disks).
+//!
+//! 1. Every triangle gets candidates in proportion to its area: triangle i receives
+//!    ⌊S_i·λ + u⌋ − ⌊S_{i−1}·λ + u⌋ of them (S the running area sum, λ = M/A, one
+//!    random offset u), so the count is exact and each triangle gets the floor or ceiling
+//!    of its share. Within a triangle they are R2 points (randomly shifted) mapped by the
+//!    low-distortion square→triangle map ([`crate::sampling`]), i.e. stratified.
+//! 2. Weighted sample elimination ([`crate::sample_elimination`]) thins M = k·N
+//!    candidates (k = `candidate_ratio`) to N with Poisson-disk spacing.
+//! 3. Each survivor becomes a surfel of area A/N (equal-area disks whose areas sum to the
+//!    surface area, as in Christensen 2008 §3), with the interpolated shading normal, the
+//!    triangle's material and that material's reflectance.
+//!
+//! Output order is the Morton order of the surfels' grid cells. The result is a pure
+//! function of the triangles, the materials and the parameters.
+
+use crate::Rgb;
+use crate::material::Material;
+use crate::morton;
+use crate::progress::Progress;
+use crate::rng::{Pcg32, mix64};
+use crate::sample_elimination::{self, CellSortedPoints, EliminationParams};
+use crate::sampling::{r2, square_to_triangle};
+use crate::scene::Triangles;
+use crate::triangle;
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+/// Upper limit on the surfel count (indices are `u32` downstream, candidates 4× that).
+pub const MAX_SURFELS: u64 = 500_000_000;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SurfelDensity {
+    /// Disk radius r: N = round(A / πr²).
+    Radius(f32),
+    /// Surfel count N; the radius follows as √(A / πN).
+    Count(u64),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfelizeParams {
+    pub density: SurfelDensity,
+    pub seed: u64,
+    /// Candidates per surfel for sample elimination (Yuksel suggests 3–5; with the
+    /// stratified candidates here 3 keeps a relative radius of 0.65, 4 of 0.67).
+    pub candidate_ratio: f32,
+}
+
+impl Default for SurfelizeParams {
+    fn default() -> Self {
+        SurfelizeParams { density: SurfelDensity::Count(50_000), seed: 1, candidate_ratio: 3.0 }
+    }
+}
+
+/// The surfel columns, all of the same length.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SurfelColumns {
+    pub position: Vec<Vec3>,
+    pub normal: Vec<Vec3>,
+    pub radius: Vec<f32>,
+    pub material: Vec<u32>,
+    pub reflectance: Vec<Rgb>,
+    /// Index of the triangle the surfel lies on.
+    pub triangle: Vec<u32>,
+}
+
+/// Borrowed surfel columns (as read from an archive), all of the same length.
+#[derive(Clone, Copy, Debug)]
+pub struct Surfels<'a> {
+    pub position: &'a [Vec3],
+    pub normal: &'a [Vec3],
+    pub radius: &'a [f32],
+    pub material: &'a [u32],
+    pub reflectance: &'a [Rgb],
+    pub triangle: &'a [u32],
+}
+
+impl SurfelColumns {
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    pub fn view(&self) -> Surfels<'_> {
+        Surfels {
+            position: &self.position,
+            normal: &self.normal,
+            radius: &self.radius,
+            material: &self.material,
+            reflectance: &self.reflectance,
+            triangle: &self.triangle,
+        }
+    }
+}
+
+impl Surfels<'_> {
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SurfelizeStats {
+    pub triangles: u64,
+    pub candidates: u64,
+    pub tiles: u64,
+    pub surfels: u64,
+    /// Total surface area A.
+    pub total_area: f64,
+    /// Radius of every surfel, √(A / πN).
+    pub surfel_radius: f32,
+    /// Poisson-disk spacing radius of the target density.
+    pub r_max: f32,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SurfelizeError {
+    #[error("the scene has no surface area to put surfels on")]
+    NoArea,
+    #[error("surfel radius {radius} is not a positive finite number")]
+    BadRadius { radius: f32 },
+    #[error("surfel radius {radius} covers the scene's area {area:.4} with no surfel; use a radius below {max:.4}")]
+    RadiusTooLarge { radius: f32, area: f64, max: f64 },
+    #[error("{requested} surfels requested; the limit is {MAX_SURFELS} (use a larger radius or a smaller count)")]
+    TooMany { requested: u64 },
+    #[error("the surfel count must be at least 1")]
+    ZeroCount,
+    #[error("candidate ratio {0} must be at least 1")]
+    BadCandidateRatio(f32),
+    #[error("triangle {triangle} names material {material}, but there are only {count}")]
+    BadMaterial { triangle: usize, material: u32, count: usize },
+}
+
+/// A candidate point: its grid cell, where it is, and where on which triangle.
+#[derive(Clone, Copy, Default)]
+struct Candidate {
+    key: u64,
+    position: Vec3,
+    triangle: u32,
+    bary: Vec2,
+}
+
+/// Samples surfels over `tris`; see the module documentation.
+pub fn surfelize(
+    tris: Triangles<'_>,
+    materials: &[Material],
+    params: &SurfelizeParams,
+    progress: &dyn Progress,
+) -> Result<(SurfelColumns, SurfelizeStats), SurfelizeError> {
+    if let Some((t, &m)) = tris.material.iter().enumerate().find(|&(_, &m)| m as usize >= materials.len()) {
+        return Err(SurfelizeError::BadMaterial { triangle: t, material: m, count: materials.len() });
+    }
+    if !(params.candidate_ratio >= 1.0) {
+        return Err(SurfelizeError::BadCandidateRatio(params.candidate_ratio));
+    }
+    progress.phase("areas", tris.len() as u64);
+    let areas: Vec<f64> =
+        tris.positions.par_iter().map(|v| if triangle::is_degenerate(v) { 0.0 } else { triangle::area(v) }).collect();
+    let total_area: f64 = areas.iter().sum();
+    if !(total_area > 0.0 && total_area.is_finite()) {
+        return Err(SurfelizeError::NoArea);
+    }
+    let target = surfel_count(params.density, total_area)?;
+    let candidates_wanted = ((target as f64) * f64::from(params.candidate_ratio)).ceil() as u64;
+
+    // 1. Candidates: counts by systematic sampling of the running area sum.
+    let lambda = candidates_wanted as f64 / total_area;
+    let offset = (mix64(params.seed) >> 11) as f64 / (1u64 << 53) as f64;
+    let mut starts = Vec::with_capacity(areas.len() + 1);
+    let mut running = 0.0f64;
+    starts.push((offset).floor() as u64);
+    for &a in &areas {
+        running += a;
+        starts.push((running * lambda + offset).floor() as u64);
+    }
+    let first = starts[0];
+    let geometric: Vec<Vec3> =
+        tris.positions.par_iter().map(|v| triangle::geometric_normal(v).unwrap_or(Vec3::Z)).collect();
+    progress.phase("candidates", tris.len() as u64);
+    // Each triangle writes its candidates into its own slice of one buffer.
+    let mut candidates = vec![Candidate::default(); (starts[tris.len()] - first) as usize];
+    let block = 1024;
+    let mut pieces: Vec<&mut [Candidate]> = Vec::with_capacity(tris.len().div_ceil(block));
+    let mut rest: &mut [Candidate] = &mut candidates;
+    for b in (0..tris.len()).step_by(block) {
+        let len = (starts[(b + block).min(tris.len())] - starts[b]) as usize;
+        let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
+        pieces.push(head);
+        rest = tail;
+    }
+    pieces.into_par_iter().enumerate().for_each(|(k, out)| {
+        let mut n = 0;
+        for t in k * block..((k + 1) * block).min(tris.len()) {
+            let mut rng = Pcg32::for_item(params.seed, &[t as u64]);
+            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let v = &tris.positions[t];
+            for j in 0..starts[t + 1] - starts[t] {
+                let bary = square_to_triangle(r2(j, shift));
+                out[n] = Candidate { key: 0, position: triangle::interpolate(v, bary), triangle: t as u32, bary };
+                n += 1;
+            }
+        }
+        progress.advance((((k + 1) * block).min(tris.len()) - k * block) as u64);
+    });
+    let m = candidates.len();
+
+    // 2. Grid cells of size 2·r_max, Morton-sorted; then elimination per tile.
+    let r_max = (total_area / (2.0 * 3f64.sqrt() * target as f64)).sqrt() as f32;
+    let bounds = candidates
+        .par_iter()
+        .fold(|| crate::bounds::Aabb::EMPTY, |b, c| b.grown(c.position))
+        .reduce(|| crate::bounds::Aabb::EMPTY, crate::bounds::Aabb::union);
+    let extent = bounds.extent().max_element();
+    let cell = (2.0 * r_max).max(extent / (morton::MAX_COORD as f32 - 1.0)).max(f32::MIN_POSITIVE);
+    progress.phase("sort", m as u64);
+    candidates.par_iter_mut().for_each(|c| {
+        let g = ((c.position - bounds.min) / cell).floor().max(Vec3::ZERO).min(Vec3::splat(morton::MAX_COORD as f32));
+        c.key = morton::encode(g.x as u32, g.y as u32, g.z as u32);
+    });
+    crate::radix_sort::sort_by_key(&mut candidates, |c| c.key);
+    progress.advance(m as u64);
+    let sorted = candidates;
+    let keys: Vec<u64> = sorted.par_iter().map(|c| c.key).collect();
+    let sorted_positions: Vec<Vec3> = sorted.par_iter().map(|c| c.position).collect();
+    let sorted_normals: Vec<Vec3> = sorted.par_iter().map(|c| geometric[c.triangle as usize]).collect();
+    let sorted_triangles: Vec<u32> = sorted.par_iter().map(|c| c.triangle).collect();
+
+    let keep_fraction = (target as f64 / m.max(1) as f64).min(1.0) as f32;
+    let elim = EliminationParams { r_max, keep_fraction, normal_cosine: 0.5 };
+    let points = CellSortedPoints {
+        keys: &keys,
+        positions: &sorted_positions,
+        normals: &sorted_normals,
+        groups: &sorted_triangles,
+    };
+    progress.phase("eliminate", m as u64);
+    let kept = sample_elimination::eliminate(&points, target as usize, &elim, &|n| progress.advance(n));
+    let tiles = sample_elimination::tile_ranges(&keys).len() as u64;
+
+    // 3. Surfels from the survivors.
+    progress.phase("surfels", kept.len() as u64);
+    let radius = (total_area / (std::f64::consts::PI * kept.len().max(1) as f64)).sqrt() as f32;
+    let surfel = |s: u32| {
+        let c = sorted[s as usize];
+        let ti = c.triangle as usize;
+        let shading = triangle::interpolate(&tris.normals[ti], c.bary).normalize_or_zero();
+        let geo = geometric[ti];
+        if shading.is_finite() && shading.dot(geo) > 0.0 { shading } else { geo }
+    };
+    let out = SurfelColumns {
+        position: kept.par_iter().map(|&s| sorted_positions[s as usize]).collect(),
+        normal: kept.par_iter().map(|&s| surfel(s)).collect(),
+        radius: vec![radius; kept.len()],
+        material: kept.par_iter().map(|&s| tris.material[sorted[s as usize].triangle as usize]).collect(),
+        reflectance: kept
+            .par_iter()
+            .map(|&s| materials[tris.material[sorted[s as usize].triangle as usize] as usize].surfel_reflectance())
+            .collect(),
+        triangle: kept.par_iter().map(|&s| sorted[s as usize].triangle).collect(),
+    };
+    let stats = SurfelizeStats {
+        triangles: tris.len() as u64,
+        candidates: m as u64,
+        tiles,
+        surfels: out.len() as u64,
+        total_area,
+        surfel_radius: radius,
+        r_max,
+    };
+    Ok((out, stats))
+}
+
+/// N from the requested density over area `area`.
+pub fn surfel_count(density: SurfelDensity, area: f64) -> Result<u64, SurfelizeError> {
+    let n = match density {
+        SurfelDensity::Count(0) => return Err(SurfelizeError::ZeroCount),
+        SurfelDensity::Count(n) => n,
+        SurfelDensity::Radius(r) => {
+            if !(r > 0.0 && r.is_finite()) {
+                return Err(SurfelizeError::BadRadius { radius: r });
+            }
+            let disk = std::f64::consts::PI * f64::from(r) * f64::from(r);
+            let n = (area / disk).round();
+            if n < 1.0 {
+                return Err(SurfelizeError::RadiusTooLarge {
+                    radius: r,
+                    area,
+                    max: (area / std::f64::consts::PI).sqrt(),
+                });
+            }
+            if n > MAX_SURFELS as f64 {
+                return Err(SurfelizeError::TooMany { requested: n.min(u64::MAX as f64) as u64 });
+            }
+            n as u64
+        }
+    };
+    if n > MAX_SURFELS {
+        return Err(SurfelizeError::TooMany { requested: n });
+    }
+    Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::Silent;
+    use crate::scene::TriangleMesh;
+
+    fn quad(mesh: &mut TriangleMesh, o: Vec3, u: Vec3, v: Vec3, material: u32) {
+        let n = u.cross(v).normalize();
+        mesh.push([o, o + u, o + u + v], [n; 3], [Vec2::ZERO; 3], material);
+        mesh.push([o, o + u + v, o + v], [n; 3], [Vec2::ZERO; 3], material);
+    }
+
+    fn two_materials() -> Vec<Material> {
+        let mut red = Material::default_diffuse("red");
+        red.diffuse = Rgb::new(0.8, 0.1, 0.1);
+        vec![Material::default_diffuse("grey"), red]
+    }
+
+    #[test]
+    fn unit_square_gets_the_requested_count_with_equal_areas() {
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
+        let params = SurfelizeParams { density: SurfelDensity::Count(1000), seed: 5, candidate_ratio: 4.0 };
+        let (s, stats) = surfelize(mesh.view(), &two_materials(), &params, &Silent).unwrap();
+        assert_eq!(s.len(), 1000);
+        assert_eq!(stats.candidates, 4000);
+        let disk_area: f64 = s.radius.iter().map(|&r| std::f64::consts::PI * f64::from(r * r)).sum();
+        assert!((disk_area - 1.0).abs() < 1e-4, "{disk_area}");
+        for (p, n) in s.position.iter().zip(&s.normal) {
+            assert!(p.x >= 0.0 && p.x <= 1.0 && p.y >= 0.0 && p.y <= 1.0 && p.z == 0.0);
+            assert_eq!(*n, Vec3::Z);
+        }
+    }
+
+    #[test]
+    fn counts_follow_area_per_material() {
+        // A 3 m² red quad beside a 1 m² grey one: three quarters of the surfels are red.
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
+        quad(&mut mesh, Vec3::new(2.0, 0.0, 0.0), Vec3::X * 3.0, Vec3::Y, 1);
+        let params = SurfelizeParams { density: SurfelDensity::Count(4000), seed: 2, candidate_ratio: 4.0 };
+        let (s, _) = surfelize(mesh.view(), &two_materials(), &params, &Silent).unwrap();
+        let red = s.material.iter().filter(|&&m| m == 1).count();
+        assert!((red as f64 / 4000.0 - 0.75).abs() < 0.01, "{red}");
+        assert!(s.reflectance.iter().zip(&s.material).all(|(r, &m)| (m == 1) == (r.y < 0.2)));
+    }
+
+    #[test]
+    fn radius_sets_the_count() {
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::ZERO, Vec3::X * 2.0, Vec3::Y * 2.0, 0);
+        let r = 0.05f32;
+        let params = SurfelizeParams { density: SurfelDensity::Radius(r), seed: 1, candidate_ratio: 3.0 };
+        let (s, stats) = surfelize(mesh.view(), &two_materials(), &params, &Silent).unwrap();
+        let expected = (4.0 / (std::f64::consts::PI * 0.0025)).round() as usize;
+        assert_eq!(s.len(), expected);
+        assert!((stats.surfel_radius - r).abs() < 1e-3 * r);
+    }
+
+    #[test]
+    fn same_seed_same_cloud_other_seed_other_cloud() {
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Z, 0);
+        quad(&mut mesh, Vec3::ZERO, Vec3::Y, Vec3::X, 1);
+        let p = SurfelizeParams { density: SurfelDensity::Count(3000), seed: 11, candidate_ratio: 4.0 };
+        let a = surfelize(mesh.view(), &two_materials(), &p, &Silent).unwrap().0;
+        let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let b = one_thread.install(|| surfelize(mesh.view(), &two_materials(), &p, &Silent).unwrap().0);
+        assert_eq!(a, b);
+        let c = surfelize(mesh.view(), &two_materials(), &SurfelizeParams { seed: 12, ..p }, &Silent).unwrap().0;
+        assert_ne!(a.position, c.position);
+    }
+
+    #[test]
+    fn bad_densities_are_refused() {
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
+        let m = two_materials();
+        let run = |density| {
+            surfelize(mesh.view(), &m, &SurfelizeParams { density, ..Default::default() }, &Silent).map(|_| ())
+        };
+        assert_eq!(run(SurfelDensity::Count(0)), Err(SurfelizeError::ZeroCount));
+        assert!(matches!(run(SurfelDensity::Radius(f32::NAN)), Err(SurfelizeError::BadRadius { .. })));
+        assert!(matches!(run(SurfelDensity::Radius(10.0)), Err(SurfelizeError::RadiusTooLarge { .. })));
+        assert!(matches!(run(SurfelDensity::Radius(1e-7)), Err(SurfelizeError::TooMany { .. })));
+        let empty = TriangleMesh::default();
+        assert_eq!(
+            surfelize(empty.view(), &m, &SurfelizeParams::default(), &Silent).map(|_| ()),
+            Err(SurfelizeError::NoArea)
+        );
+    }
+}

@@ -1,0 +1,286 @@
+//! `pbgi-dump FILE...`: what is in a pbgi archive. One summary line per file; `-v` adds
+//! provenance and a column table with min/max/mean and NaN/Inf counts; `--surfel N` one
+//! entity's row; `--json`; `--ply OUT` the cloud as a PLY; `--check` the deep checks.
+//! Goes on past a bad file, exits 1 if any failed, and stays quiet on a closed pipe.
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use pbgi_formats::container::{Archive, Scalar};
+use pbgi_formats::inspect::{self, Summary};
+use pbgi_formats::surfels_archive::SurfelsArchive;
+use pbgi_formats::{ArchiveError, OpenOptions, ply};
+use pbgi_stages::cli;
+use serde_json::{Value, json};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Inspect pbgi archives (scene, surfels, direct, tree, …).
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Archives to inspect.
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// Provenance and a per-column statistics table.
+    #[arg(short, long)]
+    verbose: bool,
+    /// Machine-readable output: one JSON array with an object per file.
+    #[arg(long)]
+    json: bool,
+    /// Print every column's value for entity N (surfel, triangle, …).
+    #[arg(long, value_name = "N", alias = "entity")]
+    surfel: Option<u64>,
+    /// Write the surfel cloud as binary PLY (one surfels archive only).
+    #[arg(long, value_name = "OUT")]
+    ply: Option<PathBuf>,
+    /// Deep validation: payload checksum, every float finite, per-kind invariants.
+    #[arg(long)]
+    check: bool,
+    /// Skip the payload checksum on open (faster on huge files; structure is still checked).
+    #[arg(long)]
+    no_checksum: bool,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let stdout = io::stdout();
+    let mut out = BufWriter::new(stdout.lock());
+    let result = run(&args, &mut out).and_then(|failed| {
+        out.flush()?;
+        Ok(failed)
+    });
+    match result {
+        Ok(0) => ExitCode::SUCCESS,
+        Ok(_) => ExitCode::FAILURE,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pbgi-dump: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.downcast_ref::<io::Error>().is_some_and(|io| io.kind() == io::ErrorKind::BrokenPipe))
+}
+
+/// Dumps every file; returns how many failed.
+fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<usize> {
+    if args.ply.is_some() && args.files.len() != 1 {
+        bail!("--ply writes one cloud: give exactly one surfels archive");
+    }
+    let opts = OpenOptions { verify_checksum: !args.no_checksum };
+    let mut failed = 0;
+    let mut json_items = Vec::new();
+    for path in &args.files {
+        match dump_one(args, path, &opts, out) {
+            Ok(Some(v)) => json_items.push(v),
+            Ok(None) => {}
+            Err(e) if is_broken_pipe(&e) => return Err(e),
+            Err(e) => {
+                failed += 1;
+                if args.json {
+                    json_items.push(json!({ "path": path.display().to_string(), "error": format!("{e:#}") }));
+                }
+                eprintln!("pbgi-dump: error: {e:#}");
+            }
+        }
+    }
+    if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&Value::Array(json_items))?)?;
+    }
+    Ok(failed)
+}
+
+fn fmt_vec(v: &[f32; 3]) -> String {
+    format!("[{:.4}, {:.4}, {:.4}]", v[0], v[1], v[2])
+}
+
+fn summary_line(a: &Archive, s: &Summary) -> String {
+    let mut parts = vec![format!("{} v{}", a.kind(), a.header().format_version)];
+    if let Some((n, noun)) = s.count {
+        parts.push(format!("{n} {noun}"));
+    }
+    if let Some((lo, hi)) = &s.bounds {
+        parts.push(format!("bounds {}..{}", fmt_vec(lo), fmt_vec(hi)));
+    }
+    for (k, v) in &s.facts {
+        parts.push(format!("{k} {v}"));
+    }
+    parts.push(cli::bytes(a.file_len()));
+    format!("{}: {}", a.path().display(), parts.join(", "))
+}
+
+fn type_name(s: &pbgi_formats::container::SectionEntry) -> String {
+    let scalar = s.scalar().map_or("?", Scalar::name);
+    if s.components > 1 { format!("{scalar}x{}", s.components) } else { scalar.to_owned() }
+}
+
+fn fmt_num(x: f64) -> String {
+    if x.is_finite() && x.fract() == 0.0 && x.abs() < 1e15 {
+        format!("{x:.0}")
+    } else if x.is_nan() {
+        "-".into()
+    } else if x != 0.0 && (x.abs() >= 1e6 || x.abs() < 1e-3) {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
+fn dump_one(args: &Args, path: &Path, opts: &OpenOptions, out: &mut impl Write) -> anyhow::Result<Option<Value>> {
+    let a = Archive::open(path, opts)?;
+    let summary = inspect::summarize(&a);
+    let problems = if args.check { inspect::check(&a)? } else { Vec::new() };
+
+    if let Some(ply_path) = &args.ply {
+        write_ply(path, ply_path, opts)?;
+    }
+
+    if args.json {
+        let mut v = json!({
+            "path": path.display().to_string(),
+            "kind": a.kind().name(),
+            "format_version": a.header().format_version,
+            "bytes": a.file_len(),
+            "fingerprint": a.fingerprint().hex(),
+            "creator": a.creator(),
+            "creator_version": a.creator_version(),
+            "params": a.params(),
+            "inputs": a.provenance().inputs.iter().map(|i| json!({
+                "role": i.role, "path": i.path,
+                "fingerprint": pbgi_formats::Fingerprint(i.fingerprint).hex(),
+            })).collect::<Vec<_>>(),
+            "count": summary.count.map(|c| c.0),
+            "entities": summary.count.map(|c| c.1),
+            "bounds": summary.bounds.map(|(lo, hi)| json!({ "min": lo, "max": hi })),
+            "facts": summary.facts.iter().map(|(k, v)| (k.clone(), Value::from(v.clone()))).collect::<serde_json::Map<_, _>>(),
+        });
+        let sections: Vec<Value> = a
+            .sections()
+            .iter()
+            .map(|s| {
+                let mut o = json!({
+                    "name": s.name(), "type": s.scalar().map_or("?", Scalar::name),
+                    "components": s.components, "count": s.count, "bytes": s.len,
+                });
+                if args.verbose
+                    && let Some(stats) = inspect::column_stats(&a, s)
+                {
+                    o["stats"] = stats
+                        .iter()
+                        .map(|c| json!({ "min": c.min, "max": c.max, "mean": c.mean, "nan": c.nan, "inf": c.inf }))
+                        .collect();
+                }
+                o
+            })
+            .collect();
+        v["sections"] = Value::Array(sections);
+        if let Some(n) = args.surfel {
+            v["entity"] = entity_json(&a, n)?;
+        }
+        if args.check {
+            v["problems"] = problems.iter().map(|p| Value::from(p.clone())).collect();
+        }
+        if !problems.is_empty() {
+            bail!("{}: check failed: {}", path.display(), problems.join("; "));
+        }
+        return Ok(Some(v));
+    }
+
+    writeln!(out, "{}", summary_line(&a, &summary))?;
+    if args.verbose {
+        writeln!(out, "  created by {} {}, fingerprint {}", a.creator(), a.creator_version(), a.fingerprint().hex())?;
+        for i in &a.provenance().inputs {
+            writeln!(out, "  input {:<10} {} ({})", i.role, i.path, pbgi_formats::Fingerprint(i.fingerprint).short())?;
+        }
+        for line in a.params().lines() {
+            writeln!(out, "  param {line}")?;
+        }
+        writeln!(
+            out,
+            "  {:<16} {:<8} {:>10} {:>10}  {:>12} {:>12} {:>12} {:>6} {:>6}",
+            "section", "type", "count", "bytes", "min", "max", "mean", "nan", "inf"
+        )?;
+        for s in a.sections() {
+            let head = format!("  {:<16} {:<8} {:>10} {:>10}", s.name(), type_name(s), s.count, s.len);
+            match inspect::column_stats(&a, s) {
+                Some(stats) => {
+                    for (k, c) in stats.iter().enumerate() {
+                        let lead = if k == 0 {
+                            head.clone()
+                        } else {
+                            format!("  {:<16} {:<8} {:>10} {:>10}", "", format!("[{k}]"), "", "")
+                        };
+                        writeln!(
+                            out,
+                            "{lead}  {:>12} {:>12} {:>12} {:>6} {:>6}",
+                            fmt_num(c.min),
+                            fmt_num(c.max),
+                            fmt_num(c.mean),
+                            c.nan,
+                            c.inf
+                        )?;
+                    }
+                }
+                None => writeln!(out, "{head}")?,
+            }
+        }
+    }
+    if let Some(n) = args.surfel {
+        let row = entity_rows(&a, n)?;
+        for (name, values) in row {
+            let vals: Vec<String> = values.iter().map(|v| fmt_num(*v)).collect();
+            writeln!(out, "  [{n}] {name:<16} {}", vals.join(" "))?;
+        }
+    }
+    if args.check {
+        if problems.is_empty() {
+            writeln!(out, "  check: ok")?;
+        } else {
+            bail!("{}: check failed: {}", path.display(), problems.join("; "));
+        }
+    }
+    Ok(None)
+}
+
+/// Values of entity `n` in every column that has one entry per entity.
+fn entity_rows(a: &Archive, n: u64) -> anyhow::Result<Vec<(String, Vec<f64>)>> {
+    let count = inspect::summarize(a).count.map(|c| c.0);
+    let Some(count) = count else {
+        bail!("{}: a {} archive has no entities to show", a.path().display(), a.kind());
+    };
+    if n >= count {
+        bail!("{}: entity {n} is out of range (the archive has {count})", a.path().display());
+    }
+    Ok(a.sections()
+        .iter()
+        .filter(|s| s.scalar().is_some_and(Scalar::is_column) && s.count == count)
+        .filter_map(|s| inspect::element(a, s, n).map(|v| (s.name().to_owned(), v)))
+        .collect())
+}
+
+fn entity_json(a: &Archive, n: u64) -> anyhow::Result<Value> {
+    Ok(entity_rows(a, n)?.into_iter().map(|(k, v)| (k, json!(v))).collect::<serde_json::Map<_, _>>().into())
+}
+
+fn write_ply(path: &Path, ply_path: &Path, opts: &OpenOptions) -> anyhow::Result<()> {
+    let s = SurfelsArchive::open(path, opts).map_err(|e| match e {
+        ArchiveError::WrongKind { .. } => {
+            anyhow::anyhow!("{}: --ply needs a surfels archive", path.display())
+        }
+        other => other.into(),
+    })?;
+    let v = s.surfels();
+    let tmp = ply_path.with_extension("ply.tmp");
+    let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    let mut w = BufWriter::new(file);
+    ply::write_points(&mut w, v.position, v.normal, v.reflectance, v.radius)
+        .and_then(|_| w.flush())
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    drop(w);
+    std::fs::rename(&tmp, ply_path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), ply_path.display()))?;
+    Ok(())
+}

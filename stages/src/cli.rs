@@ -1,0 +1,122 @@
+//! Plumbing every stage shares: `-q`/`-v`/`--threads`, warnings and summaries on the
+//! right stream, progress bars on stderr, and one error line with a non-zero exit.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Flags every stage accepts.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CommonArgs {
+    /// Print nothing but errors (no progress, warnings or summary).
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// Print more detail (repeat for more).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Worker threads (default: all cores, or RAYON_NUM_THREADS). Results do not
+    /// depend on it.
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+}
+
+/// Output policy of one stage run.
+pub struct Ui {
+    pub stage: &'static str,
+    pub quiet: bool,
+    pub verbose: u8,
+    started: Instant,
+}
+
+impl Ui {
+    /// Applies the common flags (thread pool) and starts the stage clock.
+    pub fn new(stage: &'static str, args: &CommonArgs) -> anyhow::Result<Self> {
+        if let Some(n) = args.threads {
+            anyhow::ensure!(n >= 1, "--threads must be at least 1");
+            rayon::ThreadPoolBuilder::new().num_threads(n).build_global()?;
+        }
+        Ok(Ui { stage, quiet: args.quiet, verbose: args.verbose, started: Instant::now() })
+    }
+
+    pub fn warn(&self, msg: impl AsRef<str>) {
+        if !self.quiet {
+            eprintln!("{}: warning: {}", self.stage, msg.as_ref());
+        }
+    }
+
+    /// Detail shown with `-v`.
+    pub fn info(&self, msg: impl AsRef<str>) {
+        if self.verbose > 0 && !self.quiet {
+            eprintln!("{}: {}", self.stage, msg.as_ref());
+        }
+    }
+
+    /// The stage's one-line summary, on stdout.
+    pub fn summary(&self, msg: impl AsRef<str>) {
+        if !self.quiet {
+            println!("{}: {}", self.stage, msg.as_ref());
+        }
+    }
+
+    pub fn elapsed_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// A progress reporter (hidden when quiet or when stderr is not a terminal).
+    pub fn progress(&self) -> Bar {
+        let bar = if self.quiet { ProgressBar::hidden() } else { ProgressBar::new(0) };
+        bar.set_style(
+            ProgressStyle::with_template("{prefix} {msg:>10} [{bar:32}] {percent:>3}% {elapsed_precise} eta {eta}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(self.stage);
+        Bar { bar }
+    }
+}
+
+/// A progress bar that the algorithms drive through [`pbgi::progress::Progress`].
+pub struct Bar {
+    bar: ProgressBar,
+}
+
+impl pbgi::progress::Progress for Bar {
+    fn phase(&self, name: &str, total: u64) {
+        self.bar.set_message(name.to_owned());
+        self.bar.set_length(total);
+        self.bar.set_position(0);
+    }
+
+    fn advance(&self, units: u64) {
+        self.bar.inc(units);
+    }
+}
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// Runs a stage body; an error becomes one line `STAGE: error: …` on stderr and exit 1.
+pub fn run(stage: &str, body: impl FnOnce() -> anyhow::Result<()>) -> ExitCode {
+    match body() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{stage}: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Human-readable byte count.
+pub fn bytes(n: u64) -> String {
+    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut v = n as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < UNITS.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 { format!("{n} B") } else { format!("{v:.1} {}", UNITS[u]) }
+}

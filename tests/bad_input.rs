@@ -1,0 +1,153 @@
+//! Bad input, end to end: each case gives one error line naming the file and the
+//! problem, a non-zero exit, and leaves no output file behind.
+
+mod common;
+use common::*;
+
+fn surfelize_fails(dir: &std::path::Path, file: &str, what: &str) {
+    let r = run("surfelize", &["scene.toml", "-o", "out"], dir);
+    assert_clean_failure(&r, file, what);
+    assert!(files_under(&dir.join("out")).is_empty(), "output left behind: {:?}", files_under(&dir.join("out")));
+}
+
+#[test]
+fn missing_obj() {
+    let d = quad_scene("");
+    write(d.path(), "scene.toml", "[[geometry]]\nobj = \"nowhere.obj\"\n");
+    surfelize_fails(d.path(), "nowhere.obj", "cannot read OBJ file");
+}
+
+#[test]
+fn missing_mtl() {
+    let d = quad_scene("");
+    std::fs::remove_file(d.path().join("quad.mtl")).unwrap();
+    surfelize_fails(d.path(), "quad.mtl", "material library");
+}
+
+#[test]
+fn nan_and_inf_vertices() {
+    for bad in ["nan", "inf", "-inf", "NaN"] {
+        let d = quad_scene("");
+        write(d.path(), "quad.obj", &format!("mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 {bad} 0\nv 0 1 0\nf 1 2 3 4\n"));
+        surfelize_fails(d.path(), "quad.obj:4", "non-finite");
+    }
+}
+
+#[test]
+fn degenerate_and_zero_area_triangles_are_skipped_with_a_warning() {
+    let d = quad_scene("");
+    write(
+        d.path(),
+        "quad.obj",
+        "mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nusemtl white\nf 1 2 3 4\nf 1 2 5\nf 3 3 3\n",
+    );
+    let r = run("surfelize", &["scene.toml", "-o", "out"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("warning") && r.stderr.contains("skipped 2 degenerate"), "{}", r.stderr);
+    assert_eq!(files_under(&d.path().join("out")).len(), 2);
+}
+
+#[test]
+fn empty_scene() {
+    let d = quad_scene("");
+    write(d.path(), "quad.obj", "# no faces\nv 0 0 0\n");
+    surfelize_fails(d.path(), "scene.toml", "no triangles");
+}
+
+#[test]
+fn unknown_key_and_unknown_kind_in_scene_toml() {
+    let d = quad_scene("surfel_radiu = 0.1\n");
+    surfelize_fails(d.path(), "scene.toml:5", "bake.surfel_radiu");
+    let d = quad_scene("[materials.white]\nkind = \"velvet\"\n");
+    surfelize_fails(d.path(), "scene.toml:6", "unknown material kind `velvet`");
+    let d = quad_scene("[[light]]\nkind = \"sky\"\nradiance = [1, -2, 1]\n");
+    surfelize_fails(d.path(), "scene.toml:7", "out of range");
+}
+
+#[test]
+fn unknown_command_line_parameter() {
+    let d = quad_scene("");
+    let r = run("surfelize", &["scene.toml", "--surfel-size", "3"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains("--surfel-size"), "{}", r.stderr);
+}
+
+/// A real surfels archive, small enough to corrupt exhaustively.
+fn small_archive() -> (tempfile::TempDir, Vec<u8>) {
+    let d = quad_scene("");
+    write(d.path(), "scene.toml", "[[geometry]]\nobj = \"quad.obj\"\n[bake]\nsurfel_count = 20\n");
+    let r = run("surfelize", &["scene.toml", "-o", "out"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let bytes = std::fs::read(d.path().join("out/surfels.pbgi")).unwrap();
+    (d, bytes)
+}
+
+#[test]
+fn truncated_archive_at_every_length() {
+    let (d, bytes) = small_archive();
+    let opts = pbgi_formats::OpenOptions::default();
+    // Every length through the library (thousands of opens)...
+    for len in 0..bytes.len() {
+        let e = pbgi_formats::Archive::from_bytes(std::path::Path::new("cut.pbgi"), &bytes[..len], &opts)
+            .expect_err("a truncated archive must not open");
+        assert!(e.to_string().starts_with("cut.pbgi: "), "{e}");
+    }
+    // ...and a spread of them through the tool.
+    for len in [0, 1, 7, 8, 64, 127, 128, 200, bytes.len() / 2, bytes.len() - 1] {
+        std::fs::write(d.path().join("cut.pbgi"), &bytes[..len]).unwrap();
+        let r = run("pbgi-dump", &["cut.pbgi"], d.path());
+        assert_ne!(r.status, 0);
+        assert!(r.stderr.contains("cut.pbgi") && !r.stderr.contains("panicked"), "{}", r.stderr);
+        assert_eq!(r.stderr.lines().count(), 1, "{}", r.stderr);
+    }
+}
+
+#[test]
+fn flipped_bits_in_header_and_payload() {
+    let (d, bytes) = small_archive();
+    let opts = pbgi_formats::OpenOptions::default();
+    for byte in 0..bytes.len() {
+        for bit in 0..8 {
+            let mut b = bytes.clone();
+            b[byte] ^= 1 << bit;
+            let r = pbgi_formats::Archive::from_bytes(std::path::Path::new("flip.pbgi"), &b, &opts)
+                .and_then(pbgi_formats::surfels_archive::SurfelsArchive::open_archive);
+            assert!(r.is_err(), "flip of bit {bit} in byte {byte} went unnoticed");
+        }
+    }
+    for (byte, what) in [(20, "header checksum"), (bytes.len() - 70, "payload checksum")] {
+        let mut b = bytes.clone();
+        b[byte] ^= 0x10;
+        std::fs::write(d.path().join("flip.pbgi"), &b).unwrap();
+        let r = run("pbgi-dump", &["flip.pbgi"], d.path());
+        assert_clean_failure(&r, "flip.pbgi", what);
+    }
+}
+
+#[test]
+fn wrong_kind_and_newer_version() {
+    let (d, bytes) = small_archive();
+    let r = run("pbgi-dump", &["--ply", "x.ply", "out/scene.pbgi"], d.path());
+    assert_clean_failure(&r, "scene.pbgi", "needs a surfels archive");
+    assert!(!d.path().join("x.ply").exists());
+    let e = pbgi_formats::surfels_archive::SurfelsArchive::open(&d.path().join("out/scene.pbgi"), &Default::default())
+        .err()
+        .expect("a scene archive is not a surfels archive");
+    assert!(e.to_string().contains("is a scene archive, but a surfels archive is needed"), "{e}");
+
+    let mut newer = bytes.clone();
+    newer[12..16].copy_from_slice(&99u32.to_le_bytes());
+    std::fs::write(d.path().join("newer.pbgi"), &newer).unwrap();
+    let r = run("pbgi-dump", &["newer.pbgi"], d.path());
+    assert_clean_failure(&r, "newer.pbgi", "format version 99 is newer than this build reads");
+}
+
+#[test]
+fn dump_goes_on_past_a_bad_file() {
+    let (d, _) = small_archive();
+    let r = run("pbgi-dump", &["out/surfels.pbgi", "missing.pbgi", "scene.toml", "out/scene.pbgi"], d.path());
+    assert_eq!(r.status, 1);
+    assert_eq!(r.stdout.lines().count(), 2, "{}", r.stdout);
+    assert_eq!(r.stderr.lines().count(), 2, "{}", r.stderr);
+    assert!(r.stderr.contains("missing.pbgi") && r.stderr.contains("scene.toml: not a pbgi archive"), "{}", r.stderr);
+}
