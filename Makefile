@@ -8,7 +8,7 @@ OUT := out/$(SCENE)
 BIN := target/release
 CARGO ?= cargo
 
-STAGES := surfelize pbgi-dump
+STAGES := surfelize bake-direct pbgi-dump
 STAGE_BINS := $(addprefix $(BIN)/,$(STAGES))
 RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') \
 	Cargo.toml formats/Cargo.toml stages/Cargo.toml $(wildcard Cargo.lock)
@@ -32,8 +32,11 @@ $(STAGE_BINS) &: $(RUST_SOURCES)
 $(OUT)/scene.pbgi $(OUT)/surfels.pbgi &: $(SCENE_DIR)/scene.toml $(BIN)/surfelize
 	$(BIN)/surfelize $(SCENE_DIR)/scene.toml --out $(OUT) --depfile $(OUT)/scene.d
 
-render: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(BIN)/pbgi-dump
-	@$(BIN)/pbgi-dump $(OUT)/scene.pbgi $(OUT)/surfels.pbgi
+$(OUT)/direct.pbgi: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(BIN)/bake-direct
+	$(BIN)/bake-direct $(OUT)
+
+render: $(OUT)/direct.pbgi $(BIN)/pbgi-dump
+	@$(BIN)/pbgi-dump $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(OUT)/direct.pbgi
 
 test:
 	$(CARGO) test --workspace --locked

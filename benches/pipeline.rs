@@ -64,7 +64,10 @@ fn bench_scene(scratch: &Path) -> (String, PathBuf) {
     if sponza.exists() {
         let toml = scratch.join("scene.toml");
         let obj = sponza.canonicalize().expect("sponza path");
-        std::fs::write(&toml, format!("[[geometry]]\nobj = {:?}\n", obj.display().to_string()))
+        // The standard Sponza light of ../shared/scenes/sponza-dabrovic/README.md plus a sky.
+        let lights = "[[light]]\nkind = \"quad\"\ncorner = [-2, 30, 8]\nedge_u = [4, 0, 0]\nedge_v = [0, 0, 4]\n\
+                      radiance = [500, 470, 420]\n\n[[light]]\nkind = \"sky\"\nradiance = [0.4, 0.5, 0.7]\n";
+        std::fs::write(&toml, format!("[[geometry]]\nobj = {:?}\n{lights}", obj.display().to_string()))
             .expect("write scene.toml");
         ("sponza".into(), toml)
     } else {
@@ -78,8 +81,14 @@ fn main() {
     println!("pbgi bench — {threads} threads, release build");
     let scratch = tempfile::tempdir().expect("scratch dir");
     let (name, toml) = bench_scene(scratch.path());
-    let (loaded, load_s) = time(|| scene_load::load(&toml).expect("bench scene loads"));
+    let (mut loaded, load_s) = time(|| scene_load::load(&toml).expect("bench scene loads"));
     println!("load {name}: {} triangles in {:.3} s", loaded.scene.mesh.len(), load_s);
+    let builds: Vec<(pbgi::raycast::BuiltBvh, f64)> =
+        (0..3).map(|_| time(|| pbgi::raycast::build(&loaded.scene.mesh.positions))).collect();
+    let bvh_s = median(builds.iter().map(|b| b.1).collect());
+    let built = builds.into_iter().next().expect("three builds").0;
+    println!("BVH build {name}: {} nodes in {:.3} s (median of 3)", built.nodes.len(), bvh_s);
+    loaded.scene.mesh = loaded.scene.mesh.permuted(&built.order);
 
     // Surfelize throughput.
     let mut last = None;
@@ -105,6 +114,30 @@ fn main() {
             count as f64 / t / 1e6
         );
         println!("    phases of the last run: {phases}");
+    }
+
+    // Direct light into 1 M surfels: shadow-ray throughput and bake time.
+    {
+        let params = SurfelizeParams { density: SurfelDensity::Count(1_000_000), ..SurfelizeParams::default() };
+        let (cloud, _) = surfelize(loaded.scene.mesh.view(), &loaded.scene.materials, &params, &PhaseTimer::new())
+            .expect("surfelize");
+        let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
+        let lights = pbgi::direct_light::LightSet::collect(
+            loaded.scene.mesh.view(),
+            &loaded.scene.materials,
+            &loaded.scene.lights,
+        );
+        let bake = pbgi::bake::BakeParams { counts: pbgi::direct_light::SampleCounts { light: 16, sky: 16 }, seed: 1 };
+        let ((_, stats), s) = time(|| {
+            pbgi::bake::bake_direct(&caster, &lights, cloud.view(), &loaded.scene.materials, &bake, &PhaseTimer::new())
+        });
+        println!(
+            "bake-direct {name} 1 M surfels, {} lights, 16 light + 16 sky samples: {:.2} s, {:.1} M shadow rays = {:.2} M rays/s   goals < 10 s, >= 3 M rays/s",
+            lights.len(),
+            s,
+            stats.shadow_rays as f64 / 1e6,
+            stats.shadow_rays as f64 / s / 1e6
+        );
     }
 
     // Opening a 10 M-surfel archive.

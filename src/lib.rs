@@ -8,12 +8,15 @@
 // `!(x > 0.0)` is how this code rejects NaN together with out-of-range values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod bake;
 pub mod bounds;
+pub mod direct_light;
 pub mod light;
 pub mod material;
 pub mod morton;
 pub mod progress;
 pub mod radix_sort;
+pub mod raycast;
 pub mod rng;
 pub mod sample_elimination;
 pub mod sampling;

@@ -47,6 +47,17 @@ impl TriangleMesh {
         self.material.push(material);
     }
 
+    /// The triangles in the order `order` gives (`order[k]` is the index of the `k`-th).
+    pub fn permuted(&self, order: &[u32]) -> TriangleMesh {
+        let pick = |i: &u32| *i as usize;
+        TriangleMesh {
+            positions: order.iter().map(|i| self.positions[pick(i)]).collect(),
+            normals: order.iter().map(|i| self.normals[pick(i)]).collect(),
+            uvs: order.iter().map(|i| self.uvs[pick(i)]).collect(),
+            material: order.iter().map(|i| self.material[pick(i)]).collect(),
+        }
+    }
+
     pub fn view(&self) -> Triangles<'_> {
         Triangles { positions: &self.positions, normals: &self.normals, uvs: &self.uvs, material: &self.material }
     }

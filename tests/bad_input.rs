@@ -128,7 +128,7 @@ fn flipped_bits_in_header_and_payload() {
 fn wrong_kind_and_newer_version() {
     let (d, bytes) = small_archive();
     let r = run("pbgi-dump", &["--ply", "x.ply", "out/scene.pbgi"], d.path());
-    assert_clean_failure(&r, "scene.pbgi", "needs a surfels archive");
+    assert_clean_failure(&r, "scene.pbgi", "--ply takes one surfels archive");
     assert!(!d.path().join("x.ply").exists());
     let e = pbgi_formats::surfels_archive::SurfelsArchive::open(&d.path().join("out/scene.pbgi"), &Default::default())
         .err()
@@ -150,4 +150,55 @@ fn dump_goes_on_past_a_bad_file() {
     assert_eq!(r.stdout.lines().count(), 2, "{}", r.stdout);
     assert_eq!(r.stderr.lines().count(), 2, "{}", r.stderr);
     assert!(r.stderr.contains("missing.pbgi") && r.stderr.contains("scene.toml: not a pbgi archive"), "{}", r.stderr);
+}
+
+/// Surfelizes a scratch quad scene with `extra` scene.toml text into `dir/out`.
+fn surfelized(extra: &str) -> tempfile::TempDir {
+    let d = quad_scene(extra);
+    let r = run("surfelize", &["scene.toml", "-o", "out"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    d
+}
+
+#[test]
+fn bake_refuses_surfels_of_another_scene() {
+    let a = surfelized("");
+    let b = surfelized("seed = 9\n");
+    let other = b.path().join("out/surfels.pbgi");
+    let r = run("bake-direct", &["out", "--surfels", other.to_str().unwrap()], a.path());
+    assert_clean_failure(&r, "surfels.pbgi", "was made from a different scene archive");
+    assert!(r.stderr.contains("re-run `surfelize`"), "{}", r.stderr);
+    assert!(!a.path().join("out/direct.pbgi").exists());
+}
+
+#[test]
+fn bake_refuses_an_archive_of_the_wrong_kind() {
+    let a = surfelized("");
+    let r = run("bake-direct", &["out", "--scene", "out/surfels.pbgi"], a.path());
+    assert_clean_failure(&r, "surfels.pbgi", "is a surfels archive, but a scene archive is needed");
+    assert!(!a.path().join("out/direct.pbgi").exists());
+}
+
+#[test]
+fn a_scene_without_lights_bakes_black_with_a_warning() {
+    let a = surfelized("");
+    let r = run("bake-direct", &["out"], a.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("warning") && r.stderr.contains("no lights"), "{}", r.stderr);
+    let d = pbgi_formats::direct_archive::DirectArchive::open(&a.path().join("out/direct.pbgi"), &Default::default())
+        .unwrap();
+    assert!(d.view().irradiance.iter().all(|e| *e == glam::Vec3::ZERO));
+}
+
+#[test]
+fn lights_of_zero_area_or_negative_power_are_refused_by_name() {
+    let d = quad_scene(
+        "[[light]]\nname = \"flat\"\nkind = \"quad\"\ncorner = [0, 1, 0]\nedge_u = [1, 0, 0]\nedge_v = [2, 0, 0]\nradiance = [1, 1, 1]\n",
+    );
+    surfelize_fails(d.path(), "scene.toml:", "light `flat`");
+    let d = quad_scene("[[light]]\nname = \"sink\"\nkind = \"point\"\nposition = [0, 1, 0]\nintensity = [1, -1, 1]\n");
+    surfelize_fails(d.path(), "scene.toml:", "light `sink`");
+    let d = quad_scene("");
+    write(d.path(), "quad.mtl", "newmtl white\nKd 0.8 0.8 0.8\nKe -1 0 0\n");
+    surfelize_fails(d.path(), "quad.mtl", "material `white`");
 }

@@ -35,8 +35,8 @@ fn dump_shows_summary_table_entity_json_ply_and_check() {
     let r = run("pbgi-dump", &["out/scene.pbgi", "out/surfels.pbgi"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
     let lines: Vec<&str> = r.stdout.lines().collect();
-    assert!(lines[0].contains("scene v1, 36 triangles") && lines[0].contains("materials 4"), "{}", lines[0]);
-    assert!(lines[1].contains("surfels v1, 5000 surfels") && lines[1].contains("bounds"), "{}", lines[1]);
+    assert!(lines[0].contains(" 36 triangles") && lines[0].contains("materials 4"), "{}", lines[0]);
+    assert!(lines[1].contains(" 5000 surfels") && lines[1].contains("bounds"), "{}", lines[1]);
 
     let r = run("pbgi-dump", &["-v", "--check", "--surfel", "7", "out/surfels.pbgi"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
@@ -108,4 +108,88 @@ fn surfels_spread_over_every_wall_in_proportion_to_area() {
     let floor = v.position.iter().zip(v.normal).filter(|(p, n)| p.y == -1.0 && n.y > 0.99).count();
     let expected = 20000.0 * 4.0 / 25.9828;
     assert!((floor as f64 - expected).abs() < 0.03 * expected, "{floor} floor surfels, expected about {expected:.0}");
+}
+
+#[test]
+fn bake_is_deterministic_and_colours_the_ply() {
+    let d = tempfile::tempdir().unwrap();
+    surfelize_cornell(d.path(), "2", "20000");
+    let bake = |threads: &str, out: &str| {
+        let r = run("bake-direct", &["out", "--threads", threads, "-o", out, "-q"], d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        std::fs::read(d.path().join(out)).unwrap()
+    };
+    assert!(
+        bake("1", "out/direct.pbgi") == bake("2", "out/direct2.pbgi"),
+        "direct.pbgi differs between 1 and 2 threads"
+    );
+    let r = run("pbgi-dump", &["-v", "--check", "out/direct.pbgi"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    for want in ["direct v1, 20000 surfels", "irradiance", "radiance", "emission", "input surfels", "check: ok"] {
+        assert!(r.stdout.contains(want), "missing `{want}` in:\n{}", r.stdout);
+    }
+    let r = run("pbgi-dump", &["--ply", "lit.ply", "out/surfels.pbgi", "out/direct.pbgi"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let reflectance = run("pbgi-dump", &["--ply", "plain.ply", "out/surfels.pbgi"], d.path());
+    assert_eq!(reflectance.status, 0);
+    let (lit, plain) =
+        (std::fs::read(d.path().join("lit.ply")).unwrap(), std::fs::read(d.path().join("plain.ply")).unwrap());
+    assert_eq!(lit.len(), plain.len());
+    assert_ne!(lit, plain, "radiance colours differ from reflectance colours");
+
+    // The emitter's surfels carry Le in their own column.
+    let s =
+        pbgi_formats::surfels_archive::SurfelsArchive::open(&d.path().join("out/surfels.pbgi"), &Default::default())
+            .unwrap();
+    let direct =
+        pbgi_formats::direct_archive::DirectArchive::open(&d.path().join("out/direct.pbgi"), &Default::default())
+            .unwrap();
+    let (v, dv) = (s.surfels(), direct.view());
+    let emission = dv.emission.expect("the Cornell box has an emitter");
+    let light = (0..v.len())
+        .find(|&i| (v.position[i].y - 0.99).abs() < 1e-4 && v.position[i].x.abs() < 0.2 && v.normal[i].y < -0.99)
+        .expect("a light surfel");
+    assert!((emission[light].x - 18.387).abs() < 1e-3);
+}
+
+/// Irradiance at a floor point below the corner of a parallel a×b rectangle of unit
+/// radiance at height c: π times the corner form factor (Howell's catalogue, C-11).
+fn corner_irradiance(a: f64, b: f64, c: f64) -> f64 {
+    let (x, y) = (a / c, b / c);
+    0.5 * (x / (1.0 + x * x).sqrt() * (y / (1.0 + x * x).sqrt()).atan()
+        + y / (1.0 + y * y).sqrt() * (x / (1.0 + y * y).sqrt()).atan())
+}
+
+#[test]
+fn floor_under_an_emissive_quad_matches_the_closed_form() {
+    // The Cornell box light (0.46 × 0.38, Le 18.387) 1.99 above a floor, nothing else.
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "l.mtl", "newmtl floor\nKd 0.5 0.5 0.5\nnewmtl light\nKd 0 0 0\nKe 18.387 13.9873 6.75357\n");
+    write(
+        d.path(),
+        "l.obj",
+        "mtllib l.mtl\nv -1 -1 1\nv 1 -1 1\nv 1 -1 -1\nv -1 -1 -1\nusemtl floor\nf 1 2 3 4\n\
+         v -0.23 0.99 -0.18\nv 0.23 0.99 -0.18\nv 0.23 0.99 0.2\nv -0.23 0.99 0.2\nusemtl light\nf 5 6 7 8\n",
+    );
+    write(d.path(), "scene.toml", "[[geometry]]\nobj = \"l.obj\"\n[bake]\nsurfel_count = 20000\n");
+    assert_eq!(run("surfelize", &["scene.toml", "-o", "out", "-q"], d.path()).status, 0);
+    let r = run("bake-direct", &["out", "-q"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let s =
+        pbgi_formats::surfels_archive::SurfelsArchive::open(&d.path().join("out/surfels.pbgi"), &Default::default())
+            .unwrap();
+    let direct =
+        pbgi_formats::direct_archive::DirectArchive::open(&d.path().join("out/direct.pbgi"), &Default::default())
+            .unwrap();
+    let (v, dv) = (s.surfels(), direct.view());
+    let mut worst = 0.0f64;
+    for i in (0..v.len()).filter(|&i| v.position[i].y == -1.0) {
+        let p = v.position[i];
+        let (x0, x1, z0, z1) =
+            (-0.23 - f64::from(p.x), 0.23 - f64::from(p.x), -0.18 - f64::from(p.z), 0.2 - f64::from(p.z));
+        let f = |a: f64, b: f64| a.signum() * b.signum() * corner_irradiance(a.abs(), b.abs(), 1.99);
+        let expected = 18.387 * (f(x1, z1) - f(x0, z1) - f(x1, z0) + f(x0, z0));
+        worst = worst.max((f64::from(dv.irradiance[i].x) - expected).abs() / expected);
+    }
+    assert!(worst < 5e-3, "worst relative error {worst}");
 }

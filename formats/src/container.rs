@@ -189,6 +189,8 @@ column!(glam::Vec3, Scalar::F32, 3);
 column!(glam::Vec4, Scalar::F32, 4);
 column!([glam::Vec3; 3], Scalar::F32, 9);
 column!([glam::Vec2; 3], Scalar::F32, 6);
+// Opaque fixed-size records (a BVH node is 80 bytes).
+column!([u8; 80], Scalar::U8, 80);
 
 /// The archive kinds of the pipeline (DESIGN.md §1).
 #[repr(u32)]
@@ -244,6 +246,7 @@ impl ArchiveKind {
         match self {
             ArchiveKind::Scene => crate::scene_archive::VERSION,
             ArchiveKind::Surfels => crate::surfels_archive::VERSION,
+            ArchiveKind::Direct => crate::direct_archive::VERSION,
             _ => 1,
         }
     }

@@ -37,6 +37,13 @@ pub fn summarize(a: &Archive) -> Summary {
             if let Ok(l) = a.meta::<Vec<crate::stored::StoredLight>>("lights") {
                 s.facts.push(("lights".into(), l.len().to_string()));
             }
+            if let (Ok(m), Ok(tri_material)) =
+                (a.meta::<Vec<crate::stored::StoredMaterial>>("materials"), a.column::<u32>("tri_material"))
+            {
+                let emits: Vec<bool> = m.iter().map(|m| m.emission.iter().any(|e| e.to_native() > 0.0)).collect();
+                let n = tri_material.iter().filter(|&&t| emits.get(t as usize).copied().unwrap_or(false)).count();
+                s.facts.push(("emissive triangles".into(), n.to_string()));
+            }
         }
         ArchiveKind::Surfels => {
             if let Ok(info) = a.meta_owned::<crate::surfels_archive::SurfelInfo>("info") {
@@ -45,6 +52,18 @@ pub fn summarize(a: &Archive) -> Summary {
                 s.facts.push(("radius".into(), format!("{:.6}", info.surfel_radius)));
                 s.facts.push(("area".into(), format!("{:.6}", info.total_area)));
                 s.facts.push(("seed".into(), info.seed.to_string()));
+            }
+        }
+        ArchiveKind::Direct => {
+            if let Ok(info) = a.meta_owned::<crate::direct_archive::DirectInfo>("info") {
+                s.count = Some((info.count, "surfels"));
+                s.facts.push(("lights".into(), info.lights.to_string()));
+                s.facts.push(("shadow rays".into(), info.shadow_rays.to_string()));
+                let p = info.reflected_power;
+                s.facts.push(("reflected power".into(), format!("[{:.4}, {:.4}, {:.4}]", p[0], p[1], p[2])));
+            }
+            if let Some(l) = a.section("lobe_light") {
+                s.facts.push(("lobes".into(), l.count.to_string()));
             }
         }
         _ => {}
@@ -185,6 +204,15 @@ pub fn check(a: &Archive) -> Result<Vec<String>, ArchiveError> {
             let bad_rho = v.reflectance.iter().filter(|r| r.min_element() < 0.0 || r.max_element() > 1.0).count();
             if bad_rho > 0 {
                 problems.push(format!("{bad_rho} surfels have a reflectance outside [0, 1]"));
+            }
+        }
+        ArchiveKind::Direct => {
+            let d =
+                crate::direct_archive::DirectArchive::open(a.path(), &crate::OpenOptions { verify_checksum: false })?;
+            let v = d.view();
+            let negative = v.irradiance.iter().chain(v.radiance).filter(|c| c.min_element() < 0.0).count();
+            if negative > 0 {
+                problems.push(format!("{negative} negative irradiance or radiance values"));
             }
         }
         _ => {}

@@ -13,6 +13,7 @@
 compile_error!("pbgi archives are little-endian and read in place; big-endian hosts are not supported");
 
 pub mod container;
+pub mod direct_archive;
 pub mod fingerprint;
 pub mod inspect;
 pub mod obj;

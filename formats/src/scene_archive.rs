@@ -9,17 +9,21 @@
 //! | `tri_material` | u32 | index into `materials` |
 //! | `materials` | rkyv `Vec<StoredMaterial>` | |
 //! | `lights` | rkyv `Vec<StoredLight>` | explicit lights (emissive triangles are found by material) |
+//! | `bvh_node` | u8 × 80 | the CwBvh nodes over the triangles, which are stored in BVH order |
+//! | `settings` | rkyv [`BakeSettings`] | bake-direct's sample counts and seed from scene.toml |
 //! | `info` | rkyv [`SceneInfo`] | name, bounds, area, counts |
 
 use crate::container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions, Provenance};
 use crate::fingerprint::Fingerprint;
 use crate::stored::{StoredLight, StoredMaterial};
+use pbgi::bake::BakeParams;
+use pbgi::direct_light::SampleCounts;
 use pbgi::light::Light;
 use pbgi::material::Material;
 use pbgi::scene::{Scene, Triangles};
 use std::path::Path;
 
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 #[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
 pub struct SceneInfo {
@@ -32,30 +36,53 @@ pub struct SceneInfo {
     pub degenerate_skipped: u64,
 }
 
+#[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
+pub struct BakeSettings {
+    pub light_samples: u32,
+    pub sky_samples: u32,
+    pub seed: u64,
+}
+
+impl BakeSettings {
+    pub fn from_params(p: &BakeParams) -> Self {
+        BakeSettings { light_samples: p.counts.light, sky_samples: p.counts.sky, seed: p.seed }
+    }
+
+    pub fn to_params(&self) -> BakeParams {
+        BakeParams { counts: SampleCounts { light: self.light_samples, sky: self.sky_samples }, seed: self.seed }
+    }
+}
+
+/// What goes into `scene.pbgi`: the scene with its triangles in BVH order, and the nodes.
+pub struct SceneContents<'a> {
+    pub scene: &'a Scene,
+    pub bvh_nodes: &'a [[u8; 80]],
+    pub settings: BakeSettings,
+    pub info: SceneInfo,
+}
+
 /// Writes `scene.pbgi` atomically; returns its size.
 pub fn write(
     path: &Path,
-    scene: &Scene,
-    info: &SceneInfo,
+    contents: &SceneContents<'_>,
     fingerprint: Fingerprint,
     params: &str,
     provenance: &Provenance,
     creator: &str,
 ) -> Result<u64, ArchiveError> {
-    build(scene, info, fingerprint, params, provenance, creator, crate::container::creator_version())?
-        .write_atomic(path)
+    build(contents, fingerprint, params, provenance, creator, crate::container::creator_version())?.write_atomic(path)
 }
 
-/// The archive writer for `scene`, borrowing its columns.
+/// The archive writer for `contents`, borrowing its columns.
 pub fn build<'a>(
-    scene: &'a Scene,
-    info: &SceneInfo,
+    contents: &SceneContents<'a>,
     fingerprint: Fingerprint,
     params: &str,
     provenance: &Provenance,
     creator: &str,
     creator_version: &str,
 ) -> Result<ArchiveWriter<'a>, ArchiveError> {
+    let scene = contents.scene;
     let mut w = ArchiveWriter::new(ArchiveKind::Scene, creator, creator_version, fingerprint, params, provenance)?;
     w.column("tri_position", &scene.mesh.positions);
     w.column("tri_normal", &scene.mesh.normals);
@@ -65,7 +92,9 @@ pub fn build<'a>(
     let lights: Vec<StoredLight> = scene.lights.iter().map(StoredLight::from_light).collect();
     w.meta("materials", &materials)?;
     w.meta("lights", &lights)?;
-    w.meta("info", info)?;
+    w.column("bvh_node", contents.bvh_nodes);
+    w.meta("settings", &contents.settings)?;
+    w.meta("info", &contents.info)?;
     Ok(w)
 }
 
@@ -74,6 +103,7 @@ pub struct SceneArchive {
     pub archive: Archive,
     pub materials: Vec<Material>,
     pub lights: Vec<Light>,
+    pub settings: BakeSettings,
     pub info: SceneInfo,
 }
 
@@ -93,7 +123,8 @@ impl SceneArchive {
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| archive.invalid(e))?;
         let info = archive.meta_owned::<SceneInfo>("info")?;
-        let s = SceneArchive { archive, materials, lights, info };
+        let settings = archive.meta_owned::<BakeSettings>("settings")?;
+        let s = SceneArchive { archive, materials, lights, settings, info };
         s.validate()?;
         Ok(s)
     }
@@ -106,6 +137,16 @@ impl SceneArchive {
             uvs: self.archive.column("tri_uv").unwrap_or(&[]),
             material: self.archive.column("tri_material").unwrap_or(&[]),
         }
+    }
+
+    /// The BVH nodes (checked on open to be whole nodes).
+    pub fn bvh_nodes(&self) -> &[pbgi::raycast::CwBvhNode] {
+        self.archive.column::<[u8; 80]>("bvh_node").ok().and_then(|b| bytemuck::try_cast_slice(b).ok()).unwrap_or(&[])
+    }
+
+    /// A ray caster over the stored triangles and BVH.
+    pub fn ray_caster(&self) -> pbgi::raycast::RayCaster<'_> {
+        pbgi::raycast::RayCaster::new(self.bvh_nodes(), self.triangles())
     }
 
     fn validate(&self) -> Result<(), ArchiveError> {
@@ -125,6 +166,13 @@ impl SceneArchive {
         if let Some((t, m)) = material.iter().enumerate().find(|&(_, &m)| m as usize >= count) {
             return Err(a.invalid(format!("triangle {t} names material {m} of {count}")));
         }
+        let nodes = a.column::<[u8; 80]>("bvh_node")?;
+        let cast: Result<&[pbgi::raycast::CwBvhNode], _> = bytemuck::try_cast_slice(nodes);
+        let Ok(nodes) = cast else { return Err(a.invalid("the BVH nodes are misaligned")) };
+        if (n == 0) != nodes.is_empty() {
+            return Err(a.invalid(format!("{} BVH nodes for {n} triangles", nodes.len())));
+        }
+        pbgi::raycast::validate_nodes(nodes, n).map_err(|e| a.invalid(format!("BVH: {e}")))?;
         Ok(())
     }
 }

@@ -9,6 +9,7 @@
 use crate::toml_reader::{DescError, Doc, TableReader};
 use glam::{Affine3A, Quat, Vec3};
 use pbgi::Rgb;
+use pbgi::bake::BakeParams;
 use pbgi::light::{Light, LightKind};
 use pbgi::material::{Lobe, MaterialKind};
 use pbgi::surfelize::{SurfelDensity, SurfelizeParams};
@@ -51,6 +52,8 @@ pub struct SceneDesc {
     pub materials: Vec<MaterialOverride>,
     pub lights: Vec<Light>,
     pub surfelize: SurfelizeParams,
+    /// Shadow-ray counts and seed of bake-direct (the seed is `[bake] seed`, shared).
+    pub bake: BakeParams,
 }
 
 impl SceneDesc {
@@ -95,12 +98,12 @@ impl SceneDesc {
             return Err(root.error("light", format!("two lights are named `{a}`{b}")));
         }
 
-        let surfelize = match root.table("bake")? {
+        let (surfelize, bake) = match root.table("bake")? {
             Some(b) => bake(&b)?,
-            None => SurfelizeParams::default(),
+            None => (SurfelizeParams::default(), BakeParams::default()),
         };
         root.finish(&["scene", "geometry", "materials", "light", "bake"])?;
-        Ok(SceneDesc { path: path.to_owned(), name, mtl_emitters, geometry, materials, lights, surfelize })
+        Ok(SceneDesc { path: path.to_owned(), name, mtl_emitters, geometry, materials, lights, surfelize, bake })
     }
 }
 
@@ -288,8 +291,9 @@ fn light(t: &TableReader<'_, '_>, index: usize) -> Result<Light, DescError> {
     Ok(Light { name, kind })
 }
 
-fn bake(t: &TableReader<'_, '_>) -> Result<SurfelizeParams, DescError> {
+fn bake(t: &TableReader<'_, '_>) -> Result<(SurfelizeParams, BakeParams), DescError> {
     let mut p = SurfelizeParams::default();
+    let mut b = BakeParams::default();
     let radius = t.f32_in("surfel_radius", 1e-9, 1e9)?;
     let count = t.u64_in("surfel_count", 1, pbgi::surfelize::MAX_SURFELS)?;
     p.density = match (radius, count) {
@@ -302,12 +306,19 @@ fn bake(t: &TableReader<'_, '_>) -> Result<SurfelizeParams, DescError> {
     };
     if let Some(seed) = t.u64_in("seed", 0, u64::MAX)? {
         p.seed = seed;
+        b.seed = seed;
     }
     if let Some(k) = t.f32_in("candidate_ratio", 1.0, 64.0)? {
         p.candidate_ratio = k;
     }
-    t.finish(&["surfel_radius", "surfel_count", "seed", "candidate_ratio"])?;
-    Ok(p)
+    if let Some(n) = t.u64_in("light_samples", 0, 1 << 16)? {
+        b.counts.light = n as u32;
+    }
+    if let Some(n) = t.u64_in("sky_samples", 0, 1 << 16)? {
+        b.counts.sky = n as u32;
+    }
+    t.finish(&["surfel_radius", "surfel_count", "seed", "candidate_ratio", "light_samples", "sky_samples"])?;
+    Ok((p, b))
 }
 
 #[cfg(test)]
@@ -328,6 +339,7 @@ mod tests {
         assert_eq!(d.geometry[0].transform, Affine3A::IDENTITY);
         assert!(d.mtl_emitters);
         assert_eq!(d.surfelize, SurfelizeParams::default());
+        assert_eq!(d.bake, BakeParams::default());
     }
 
     #[test]
@@ -381,6 +393,8 @@ radiance = [0.1, 0.2, 0.3]
 [bake]
 surfel_radius = 0.01
 seed = 7
+light_samples = 32
+sky_samples = 0
 "#;
         let d = parse(src).unwrap();
         assert_eq!(d.name, "demo");
@@ -400,6 +414,7 @@ seed = 7
         }
         assert_eq!(d.surfelize.density, SurfelDensity::Radius(0.01));
         assert_eq!(d.surfelize.seed, 7);
+        assert_eq!((d.bake.seed, d.bake.counts.light, d.bake.counts.sky), (7, 32, 0));
     }
 
     fn err(src: &str) -> DescError {

@@ -6,20 +6,25 @@
 
 use glam::{Vec2, Vec3};
 use pbgi::Rgb;
+use pbgi::bake::{DirectColumns, IncidentLobes};
 use pbgi::light::{Light, LightKind};
 use pbgi::material::{Lobe, Material, MaterialKind};
 use pbgi::scene::Scene;
 use pbgi::surfelize::SurfelColumns;
 use pbgi_formats::container::{ArchiveKind, InputRecord, Provenance};
-use pbgi_formats::scene_archive::{self, SceneInfo};
+use pbgi_formats::direct_archive::{self, DirectInfo};
+use pbgi_formats::scene_archive::{self, BakeSettings, SceneContents, SceneInfo};
 use pbgi_formats::surfels_archive::{self, SurfelInfo};
 use pbgi_formats::{Archive, Fingerprint, OpenOptions};
 use std::path::Path;
 use xxhash_rust::xxh3::xxh3_64;
 
 /// (kind, version the hash was recorded at, xxh3-64 of the canonical bytes).
-const FROZEN: &[(ArchiveKind, u32, u64)] =
-    &[(ArchiveKind::Scene, 1, 0xeaa2ff9b1860f1c6), (ArchiveKind::Surfels, 1, 0xae6e4185ba799c17)];
+const FROZEN: &[(ArchiveKind, u32, u64)] = &[
+    (ArchiveKind::Scene, 2, 0xe78bdc80b68ab1c9),
+    (ArchiveKind::Surfels, 1, 0xae6e4185ba799c17),
+    (ArchiveKind::Direct, 1, 0x2cfdb1a05388404f),
+];
 
 fn provenance() -> Provenance {
     Provenance {
@@ -69,9 +74,12 @@ fn canonical_bytes(kind: ArchiveKind) -> Vec<u8> {
                 triangles: 2,
                 degenerate_skipped: 0,
             };
-            scene_archive::build(&scene, &info, fp, "scene = \"x\"\n", &provenance(), "tripwire", "0")
-                .unwrap()
-                .to_bytes()
+            let built = pbgi::raycast::build(&scene.mesh.positions);
+            let scene = Scene { mesh: scene.mesh.permuted(&built.order), ..scene };
+            let nodes: Vec<[u8; 80]> = bytemuck::cast_slice(&built.nodes).to_vec();
+            let settings = BakeSettings { light_samples: 16, sky_samples: 64, seed: 1 };
+            let contents = SceneContents { scene: &scene, bvh_nodes: &nodes, settings, info };
+            scene_archive::build(&contents, fp, "scene = \"x\"\n", &provenance(), "tripwire", "0").unwrap().to_bytes()
         }
         ArchiveKind::Surfels => {
             let cols = SurfelColumns {
@@ -99,6 +107,34 @@ fn canonical_bytes(kind: ArchiveKind) -> Vec<u8> {
             surfels_archive::build(cols.view(), &info, fp, "surfel_count = 2\n", &provenance(), "tripwire", "0")
                 .unwrap()
                 .to_bytes()
+        }
+        ArchiveKind::Direct => {
+            let cols = DirectColumns {
+                irradiance: vec![Rgb::new(1.0, 2.0, 3.0), Rgb::ZERO],
+                radiance: vec![Rgb::new(0.1, 0.2, 0.3), Rgb::ZERO],
+                emission: Some(vec![Rgb::ZERO, Rgb::splat(5.0)]),
+                lobes: Some(IncidentLobes {
+                    surfel: vec![1],
+                    start: vec![0, 1],
+                    light: vec![0],
+                    direction: vec![Vec3::Y],
+                    irradiance: vec![Rgb::splat(0.5)],
+                    solid_angle: vec![0.25],
+                }),
+            };
+            let info = DirectInfo {
+                count: 2,
+                lights: 1,
+                light_samples: 16,
+                sky_samples: 64,
+                seed: 1,
+                shadow_rays: 32,
+                reflected_power: [1.0, 2.0, 3.0],
+            };
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("direct.pbgi");
+            direct_archive::write(&path, &cols, &info, fp, "light_samples = 16\n", &provenance(), "tripwire").unwrap();
+            std::fs::read(&path).unwrap()
         }
         other => panic!("no canonical archive for {other} yet"),
     }

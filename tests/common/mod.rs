@@ -8,6 +8,7 @@ pub fn bin(name: &str) -> PathBuf {
     match name {
         "surfelize" => PathBuf::from(env!("CARGO_BIN_EXE_surfelize")),
         "pbgi-dump" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-dump")),
+        "bake-direct" => PathBuf::from(env!("CARGO_BIN_EXE_bake-direct")),
         other => panic!("unknown binary {other}"),
     }
 }

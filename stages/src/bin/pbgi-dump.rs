@@ -5,10 +5,11 @@
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use pbgi_formats::container::{Archive, Scalar};
+use pbgi_formats::container::{Archive, ArchiveKind, Scalar};
+use pbgi_formats::direct_archive::DirectArchive;
 use pbgi_formats::inspect::{self, Summary};
 use pbgi_formats::surfels_archive::SurfelsArchive;
-use pbgi_formats::{ArchiveError, OpenOptions, ply};
+use pbgi_formats::{OpenOptions, ply};
 use pbgi_stages::cli;
 use serde_json::{Value, json};
 use std::io::{self, BufWriter, Write};
@@ -31,7 +32,8 @@ struct Args {
     /// Print every column's value for entity N (surfel, triangle, …).
     #[arg(long, value_name = "N", alias = "entity")]
     surfel: Option<u64>,
-    /// Write the surfel cloud as binary PLY (one surfels archive only).
+    /// Write the surfel cloud as binary PLY: one surfels archive, coloured by reflectance,
+    /// or by outgoing direct radiance when its direct archive is given too.
     #[arg(long, value_name = "OUT")]
     ply: Option<PathBuf>,
     /// Deep validation: payload checksum, every float finite, per-kind invariants.
@@ -67,10 +69,10 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
 
 /// Dumps every file; returns how many failed.
 fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<usize> {
-    if args.ply.is_some() && args.files.len() != 1 {
-        bail!("--ply writes one cloud: give exactly one surfels archive");
-    }
     let opts = OpenOptions { verify_checksum: !args.no_checksum };
+    if let Some(ply_path) = &args.ply {
+        write_ply(&args.files, ply_path, &opts)?;
+    }
     let mut failed = 0;
     let mut json_items = Vec::new();
     for path in &args.files {
@@ -133,10 +135,6 @@ fn dump_one(args: &Args, path: &Path, opts: &OpenOptions, out: &mut impl Write) 
     let a = Archive::open(path, opts)?;
     let summary = inspect::summarize(&a);
     let problems = if args.check { inspect::check(&a)? } else { Vec::new() };
-
-    if let Some(ply_path) = &args.ply {
-        write_ply(path, ply_path, opts)?;
-    }
 
     if args.json {
         let mut v = json!({
@@ -265,22 +263,66 @@ fn entity_json(a: &Archive, n: u64) -> anyhow::Result<Value> {
     Ok(entity_rows(a, n)?.into_iter().map(|(k, v)| (k, json!(v))).collect::<serde_json::Map<_, _>>().into())
 }
 
-fn write_ply(path: &Path, ply_path: &Path, opts: &OpenOptions) -> anyhow::Result<()> {
-    let s = SurfelsArchive::open(path, opts).map_err(|e| match e {
-        ArchiveError::WrongKind { .. } => {
-            anyhow::anyhow!("{}: --ply needs a surfels archive", path.display())
+/// Writes the cloud of the one surfels archive among `files` as PLY, coloured by its
+/// reflectance, or by outgoing direct radiance when a direct archive is given too.
+fn write_ply(files: &[PathBuf], ply_path: &Path, opts: &OpenOptions) -> anyhow::Result<()> {
+    let usage = "--ply takes one surfels archive, and optionally its direct archive to colour by radiance";
+    let archives = files.iter().map(|f| Archive::open(f, opts)).collect::<Result<Vec<_>, _>>()?;
+    let (mut surfels, mut direct) = (None, None);
+    for a in archives {
+        match a.kind() {
+            ArchiveKind::Surfels if surfels.is_none() => surfels = Some(SurfelsArchive::open_archive(a)?),
+            ArchiveKind::Direct if direct.is_none() => direct = Some(DirectArchive::open(a.path(), opts)?),
+            _ => bail!("{}: {usage}", a.path().display()),
         }
-        other => other.into(),
-    })?;
+    }
+    let Some(s) = surfels else {
+        let named = files.first().map_or_else(String::new, |f| format!("{}: ", f.display()));
+        bail!("{named}{usage}");
+    };
     let v = s.surfels();
+    let colours: Vec<glam::Vec3> = match &direct {
+        Some(d) => {
+            if d.info.count != s.info.count {
+                bail!(
+                    "{}: baked for {} surfels, not the {} given",
+                    d.archive.path().display(),
+                    d.info.count,
+                    s.info.count
+                );
+            }
+            let dv = d.view();
+            let radiance: Vec<glam::Vec3> = match dv.emission {
+                Some(e) => dv.radiance.iter().zip(e).map(|(r, e)| *r + *e).collect(),
+                None => dv.radiance.to_vec(),
+            };
+            tone_map(&radiance)
+        }
+        None => v.reflectance.to_vec(),
+    };
     let tmp = ply_path.with_extension("ply.tmp");
     let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
     let mut w = BufWriter::new(file);
-    ply::write_points(&mut w, v.position, v.normal, v.reflectance, v.radius)
+    ply::write_points(&mut w, v.position, v.normal, &colours, v.radius)
         .and_then(|_| w.flush())
         .with_context(|| format!("cannot write {}", tmp.display()))?;
     drop(w);
     std::fs::rename(&tmp, ply_path)
         .with_context(|| format!("cannot rename {} to {}", tmp.display(), ply_path.display()))?;
     Ok(())
+}
+
+/// Radiance to displayable [0,1]: exposure putting the mean luminance at 0.18, then
+/// Reinhard's x/(1+x) per channel.
+fn tone_map(radiance: &[glam::Vec3]) -> Vec<glam::Vec3> {
+    let lum = |c: &glam::Vec3| 0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z;
+    let mean = radiance.iter().map(|c| f64::from(lum(c))).sum::<f64>() / radiance.len().max(1) as f64;
+    let exposure = if mean > 0.0 { (0.18 / mean) as f32 } else { 1.0 };
+    radiance
+        .iter()
+        .map(|c| {
+            let x = *c * exposure;
+            x / (glam::Vec3::ONE + x)
+        })
+        .collect()
 }

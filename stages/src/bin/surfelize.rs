@@ -6,6 +6,7 @@ use clap::Parser;
 use pbgi::surfelize::{SurfelDensity, surfelize};
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::fingerprint::Fingerprinter;
+use pbgi_formats::scene_archive::{BakeSettings, SceneContents};
 use pbgi_formats::surfels_archive::SurfelInfo;
 use pbgi_formats::{scene_archive, scene_load, surfels_archive};
 use pbgi_stages::cli::{self, CommonArgs, Ui};
@@ -68,20 +69,43 @@ fn body(args: Args) -> anyhow::Result<()> {
     }
     let out = args.out.unwrap_or_else(|| PathBuf::from("out").join(&loaded.desc.name));
 
+    // Triangles go into BVH order once, so that every later hit index is a triangle index.
+    let bvh_start = std::time::Instant::now();
+    let built = pbgi::raycast::build(&loaded.scene.mesh.positions);
+    let mut scene = loaded.scene.clone();
+    scene.mesh = scene.mesh.permuted(&built.order);
+    let bvh_nodes: Vec<[u8; 80]> = bytemuck::cast_slice(&built.nodes).to_vec();
+    ui.info(format!(
+        "BVH: {} nodes over {} triangles in {:.3} s",
+        built.nodes.len(),
+        scene.mesh.len(),
+        bvh_start.elapsed().as_secs_f64()
+    ));
+
     let progress = ui.progress();
-    let (surfels, stats) = surfelize(loaded.scene.mesh.view(), &loaded.scene.materials, &params, &progress)
+    let (surfels, stats) = surfelize(scene.mesh.view(), &scene.materials, &params, &progress)
         .with_context(|| format!("{}: cannot sample surfels", args.scene.display()))?;
     drop(progress);
 
     let version = pbgi_formats::container::creator_version();
     let scene_params =
         format!("scene = {:?}\nmtl_emitters = {}\n", args.scene.display().to_string(), loaded.desc.mtl_emitters);
-    let scene_fp = Fingerprinter::new().str("scene").str(version).fingerprint(loaded.inputs_fingerprint).finish();
+    let scene_fp = Fingerprinter::new()
+        .str("scene")
+        .str(version)
+        .fingerprint(loaded.inputs_fingerprint)
+        .str(&scene_params)
+        .finish();
     let scene_path = out.join("scene.pbgi");
+    let contents = SceneContents {
+        scene: &scene,
+        bvh_nodes: &bvh_nodes,
+        settings: BakeSettings::from_params(&loaded.desc.bake),
+        info: loaded.info.clone(),
+    };
     let scene_bytes = scene_archive::write(
         &scene_path,
-        &loaded.scene,
-        &loaded.info,
+        &contents,
         scene_fp,
         &scene_params,
         &Provenance { inputs: loaded.inputs.clone() },
@@ -107,8 +131,8 @@ fn body(args: Args) -> anyhow::Result<()> {
         candidate_ratio: params.candidate_ratio,
         candidates: stats.candidates,
         tiles: stats.tiles,
-        material_count: loaded.scene.materials.len() as u32,
-        triangle_count: loaded.scene.mesh.len() as u64,
+        material_count: scene.materials.len() as u32,
+        triangle_count: scene.mesh.len() as u64,
     };
     let provenance = Provenance {
         inputs: vec![InputRecord {
@@ -132,7 +156,7 @@ fn body(args: Args) -> anyhow::Result<()> {
     ui.summary(format!(
         "{}: {} triangles, {} surfels (radius {:.5}) in {:.2} s ({:.2} M surfels/s) -> {} ({}), {} ({})",
         loaded.desc.name,
-        loaded.scene.mesh.len(),
+        scene.mesh.len(),
         surfels.len(),
         stats.surfel_radius,
         seconds,
