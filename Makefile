@@ -8,7 +8,7 @@ OUT := out/$(SCENE)
 BIN := target/release
 CARGO ?= cargo
 
-STAGES := surfelize bake-direct pbgi-dump
+STAGES := surfelize bake-direct build-tree pbgi-dump
 STAGE_BINS := $(addprefix $(BIN)/,$(STAGES))
 RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') \
 	Cargo.toml formats/Cargo.toml stages/Cargo.toml $(wildcard Cargo.lock)
@@ -35,8 +35,11 @@ $(OUT)/scene.pbgi $(OUT)/surfels.pbgi &: $(SCENE_DIR)/scene.toml $(BIN)/surfeliz
 $(OUT)/direct.pbgi: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(BIN)/bake-direct
 	$(BIN)/bake-direct $(OUT)
 
-render: $(OUT)/direct.pbgi $(BIN)/pbgi-dump
-	@$(BIN)/pbgi-dump $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(OUT)/direct.pbgi
+$(OUT)/tree.pbgi: $(OUT)/surfels.pbgi $(OUT)/direct.pbgi $(BIN)/build-tree
+	$(BIN)/build-tree $(OUT)
+
+render: $(OUT)/tree.pbgi $(BIN)/pbgi-dump
+	@$(BIN)/pbgi-dump $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(OUT)/direct.pbgi $(OUT)/tree.pbgi
 
 test:
 	$(CARGO) test --workspace --locked

@@ -114,6 +114,59 @@ fn main() {
             count as f64 / t / 1e6
         );
         println!("    phases of the last run: {phases}");
+
+        // The tree over this cloud (radiance = reflectance stands in for a bake).
+        let cloud = last.as_ref().expect("a cloud").0.view();
+        let tree_runs = if count > 2_000_000 { 1 } else { 3 };
+        let mut tree_times = Vec::new();
+        let mut tree = None;
+        let mut tree_phases = String::new();
+        for _ in 0..tree_runs {
+            let timer = PhaseTimer::new();
+            let (t, s) = time(|| {
+                pbgi::octree::build(cloud, cloud.reflectance, None, &pbgi::octree::TreeParams::default(), &timer)
+            });
+            tree_times.push(s);
+            tree_phases = timer.report();
+            tree = Some(t);
+        }
+        let tree = tree.expect("a tree");
+        let tree_s = median(tree_times);
+        let dir = tempfile::tempdir().expect("scratch");
+        let v = tree.view();
+        let info = pbgi_formats::tree_archive::TreeInfo {
+            surfels: v.position.len() as u64,
+            nodes: v.node_count() as u64,
+            leaves: 0,
+            depth: 0,
+            leaf_size: 8,
+            max_depth: 21,
+            root_min: [0.0; 3],
+            root_size: 1.0,
+            uniform_radius: match v.surfel_radius {
+                pbgi::octree::SurfelRadius::Uniform(r) => r,
+                pbgi::octree::SurfelRadius::PerSurfel(_) => 0.0,
+            },
+        };
+        let bytes = pbgi_formats::tree_archive::write(
+            &dir.path().join("tree.pbgi"),
+            &tree,
+            &info,
+            Fingerprint::default(),
+            "",
+            &Provenance { inputs: vec![] },
+            "bench",
+        )
+        .expect("write tree");
+        println!(
+            "build-tree {name} {:>3} M surfels: {:.2} s (median of {tree_runs}) = {:.2} M surfels/s   goal >= 5 M/s; {} nodes, {:.1} bytes/surfel   goal <= 96",
+            count / 1_000_000,
+            tree_s,
+            count as f64 / tree_s / 1e6,
+            v.node_count(),
+            bytes as f64 / count as f64
+        );
+        println!("    phases of the last run: {tree_phases}");
     }
 
     // Direct light into 1 M surfels: shadow-ray throughput and bake time.

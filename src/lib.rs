@@ -7,6 +7,8 @@
 
 // `!(x > 0.0)` is how this code rejects NaN together with out-of-range values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Index loops over fixed-size coefficient arrays read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
 
 pub mod bake;
 pub mod bounds;
@@ -14,6 +16,7 @@ pub mod direct_light;
 pub mod light;
 pub mod material;
 pub mod morton;
+pub mod octree;
 pub mod progress;
 pub mod radix_sort;
 pub mod raycast;
@@ -21,6 +24,7 @@ pub mod rng;
 pub mod sample_elimination;
 pub mod sampling;
 pub mod scene;
+pub mod sh;
 pub mod surfelize;
 pub mod triangle;
 

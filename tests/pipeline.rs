@@ -193,3 +193,55 @@ fn floor_under_an_emissive_quad_matches_the_closed_form() {
     }
     assert!(worst < 5e-3, "worst relative error {worst}");
 }
+
+#[test]
+fn tree_builds_validates_and_dumps() {
+    let d = tempfile::tempdir().unwrap();
+    surfelize_cornell(d.path(), "2", "20000");
+    assert_eq!(run("bake-direct", &["out", "-q"], d.path()).status, 0);
+    let tree = |threads: &str, out: &str| {
+        let r = run("build-tree", &["out", "--threads", threads, "-o", out], d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        assert!(r.stdout.contains("bytes/surfel"), "{}", r.stdout);
+        std::fs::read(d.path().join(out)).unwrap()
+    };
+    assert!(tree("1", "out/tree.pbgi") == tree("2", "out/tree2.pbgi"), "tree.pbgi differs between 1 and 2 threads");
+    let r = run("pbgi-dump", &["-v", "--check", "--node", "0", "--tree", "1", "out/tree.pbgi"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    for want in [
+        "tree v1, 20000 surfels",
+        "nodes per depth  0:1",
+        "leaves by size",
+        "bytes per node",
+        "node 0 depth            0",
+        "node 0 surfels          0..20000",
+        "emitted power DC",
+        "  node 0: 20000 surfels",
+        "check: ok",
+    ] {
+        assert!(r.stdout.contains(want), "missing `{want}` in:\n{}", r.stdout);
+    }
+    let t =
+        pbgi_formats::tree_archive::TreeArchive::open(&d.path().join("out/tree.pbgi"), &Default::default()).unwrap();
+    let bytes = std::fs::metadata(d.path().join("out/tree.pbgi")).unwrap().len() as f64 / 20000.0;
+    assert!(bytes <= 96.0, "{bytes} bytes per surfel");
+    pbgi::octree::validate(&t.view()).unwrap();
+    let r = run("pbgi-dump", &["--node", "0", "out/surfels.pbgi"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains("need a tree archive"), "{}", r.stderr);
+}
+
+#[test]
+fn tree_refuses_a_bake_of_other_surfels() {
+    let d = tempfile::tempdir().unwrap();
+    surfelize_cornell(d.path(), "2", "5000");
+    assert_eq!(run("bake-direct", &["out", "-q"], d.path()).status, 0);
+    let scene = root().join("scenes/cornell-box/scene.toml");
+    let r =
+        run("surfelize", &[scene.to_str().unwrap(), "-o", "other", "--count", "5000", "--seed", "3", "-q"], d.path());
+    assert_eq!(r.status, 0);
+    let r = run("build-tree", &["out", "--surfels", "other/surfels.pbgi"], d.path());
+    assert_clean_failure(&r, "direct.pbgi", "was made from a different surfels archive");
+    assert!(r.stderr.contains("re-run `bake-direct`"), "{}", r.stderr);
+    assert!(!d.path().join("out/tree.pbgi").exists());
+}

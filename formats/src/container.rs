@@ -184,6 +184,8 @@ column!([f32; 3], Scalar::F32, 3);
 column!([f32; 4], Scalar::F32, 4);
 column!([u32; 2], Scalar::U32, 2);
 column!([u32; 4], Scalar::U32, 4);
+column!([f32; 9], Scalar::F32, 9);
+column!([f32; 27], Scalar::F32, 27);
 column!(glam::Vec2, Scalar::F32, 2);
 column!(glam::Vec3, Scalar::F32, 3);
 column!(glam::Vec4, Scalar::F32, 4);
@@ -247,6 +249,7 @@ impl ArchiveKind {
             ArchiveKind::Scene => crate::scene_archive::VERSION,
             ArchiveKind::Surfels => crate::surfels_archive::VERSION,
             ArchiveKind::Direct => crate::direct_archive::VERSION,
+            ArchiveKind::Tree => crate::tree_archive::VERSION,
             _ => 1,
         }
     }

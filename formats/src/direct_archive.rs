@@ -177,6 +177,15 @@ impl DirectArchive {
         Ok(())
     }
 
+    /// Refuses a bake not made from these surfels.
+    pub fn require_surfels(&self, surfels: &SurfelsArchive) -> Result<(), ArchiveError> {
+        self.archive.require_input("surfels", &surfels.archive, "bake-direct")?;
+        if self.info.count != surfels.info.count {
+            return Err(self.archive.invalid("surfel count differs from its surfels archive"));
+        }
+        Ok(())
+    }
+
     /// Refuses a bake not made from this scene and these surfels.
     pub fn require_inputs(&self, scene: &SceneArchive, surfels: &SurfelsArchive) -> Result<(), ArchiveError> {
         self.archive.require_input("scene", &scene.archive, "bake-direct")?;

@@ -66,9 +66,127 @@ pub fn summarize(a: &Archive) -> Summary {
                 s.facts.push(("lobes".into(), l.count.to_string()));
             }
         }
+        ArchiveKind::Tree => {
+            if let Ok(info) = a.meta_owned::<crate::tree_archive::TreeInfo>("info") {
+                s.count = Some((info.surfels, "surfels"));
+                let (lo, size) = (info.root_min, info.root_size);
+                s.bounds = Some((lo, [lo[0] + size, lo[1] + size, lo[2] + size]));
+                s.facts.push(("nodes".into(), info.nodes.to_string()));
+                s.facts.push(("leaves".into(), info.leaves.to_string()));
+                s.facts.push(("depth".into(), info.depth.to_string()));
+                s.facts
+                    .push(("bytes/surfel".into(), format!("{:.1}", a.file_len() as f64 / info.surfels.max(1) as f64)));
+            }
+            if let Some(e) = a.section("emit_node") {
+                s.facts.push(("emitter nodes".into(), e.count.to_string()));
+            }
+        }
         _ => {}
     }
     s
+}
+
+/// The shape of a tree: nodes per depth, leaves per surfel count, bytes per node.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TreeReport {
+    pub depth_histogram: Vec<u64>,
+    /// `leaf_occupancy[k]`: leaves holding k surfels.
+    pub leaf_occupancy: Vec<u64>,
+    pub bytes_per_node: f64,
+}
+
+pub fn tree_report(a: &Archive, t: &pbgi::octree::TreeView<'_>) -> TreeReport {
+    let mut depth_histogram = Vec::new();
+    for d in t.depths() {
+        let d = d as usize;
+        if depth_histogram.len() <= d {
+            depth_histogram.resize(d + 1, 0);
+        }
+        depth_histogram[d] += 1;
+    }
+    let mut leaf_occupancy = Vec::new();
+    for i in (0..t.node_count()).filter(|&i| t.is_leaf(i)) {
+        let k = t.range[i][1] as usize;
+        if leaf_occupancy.len() <= k {
+            leaf_occupancy.resize(k + 1, 0);
+        }
+        leaf_occupancy[k] += 1;
+    }
+    let node_bytes: u64 = a
+        .sections()
+        .iter()
+        .filter(|s| s.name().starts_with("node_") || s.name().starts_with("emit_"))
+        .map(|s| s.len)
+        .sum();
+    TreeReport { depth_histogram, leaf_occupancy, bytes_per_node: node_bytes as f64 / t.node_count().max(1) as f64 }
+}
+
+/// Everything about node `i`, as `(field, value)` rows.
+pub fn node_rows(t: &pbgi::octree::TreeView<'_>, i: usize) -> Vec<(String, String)> {
+    let v3 = |v: glam::Vec3| format!("[{:.5}, {:.5}, {:.5}]", v.x, v.y, v.z);
+    let depth = t.depths()[i];
+    let children: Vec<String> = t.children(i).map(|c| c.to_string()).collect();
+    let [first, count] = t.range[i];
+    let power = t.sh_power[i];
+    let dc = |k: usize| power[9 * k] / (std::f32::consts::PI * 0.282_095);
+    let mut rows = vec![
+        ("depth".into(), depth.to_string()),
+        ("kind".into(), if t.is_leaf(i) { "leaf".into() } else { format!("internal, {} children", children.len()) }),
+        ("subtree".into(), format!("nodes {i}..{}", i + t.size[i] as usize)),
+        ("surfels".into(), format!("{first}..{} ({count})", first + count)),
+        ("center".into(), v3(t.center[i])),
+        ("radius".into(), format!("{:.6}", t.radius[i])),
+        ("area".into(), format!("{:.6}", t.area[i])),
+        ("axis".into(), v3(t.axis(i))),
+        (
+            "cone".into(),
+            format!("cos {:.5} ({:.2} deg)", t.cone_cos[i], t.cone_cos[i].clamp(-1.0, 1.0).acos().to_degrees()),
+        ),
+        (
+            "mean power/area".into(),
+            format!(
+                "[{:.5}, {:.5}, {:.5}]",
+                dc(0) / t.area[i].max(1e-30),
+                dc(1) / t.area[i].max(1e-30),
+                dc(2) / t.area[i].max(1e-30)
+            ),
+        ),
+        ("sh area".into(), t.sh_area[i].iter().map(|c| format!("{c:.4e}")).collect::<Vec<_>>().join(" ")),
+    ];
+    if !children.is_empty() {
+        rows.push(("children".into(), children.join(" ")));
+    }
+    if let Ok(k) = t.emit_node.binary_search(&(i as u32)) {
+        let e = t.sh_emit[k];
+        rows.push(("emitted power DC".into(), format!("[{:.4e}, {:.4e}, {:.4e}]", e[0], e[9], e[18])));
+    }
+    rows
+}
+
+/// The top `depth` levels drawn as an indented tree, one line per node.
+pub fn tree_outline(t: &pbgi::octree::TreeView<'_>, depth: u32) -> Vec<String> {
+    let depths = t.depths();
+    let mut lines = Vec::new();
+    let mut i = 0;
+    while i < t.node_count() {
+        let d = depths[i];
+        if d > depth {
+            i += 1;
+            continue;
+        }
+        let [first, count] = t.range[i];
+        let kind = if t.is_leaf(i) { "leaf" } else { "node" };
+        lines.push(format!(
+            "{}{kind} {i}: {count} surfels from {first}, r {:.4}, area {:.4}, cone {:.1} deg{}",
+            "  ".repeat(d as usize),
+            t.radius[i],
+            t.area[i],
+            t.cone_cos[i].clamp(-1.0, 1.0).acos().to_degrees(),
+            if d == depth && !t.is_leaf(i) { format!(" [{} nodes below]", t.size[i] - 1) } else { String::new() }
+        ));
+        i += if d == depth { t.size[i] as usize } else { 1 };
+    }
+    lines
 }
 
 /// Statistics of one component of a column, over its finite values.
@@ -213,6 +331,12 @@ pub fn check(a: &Archive) -> Result<Vec<String>, ArchiveError> {
             let negative = v.irradiance.iter().chain(v.radiance).filter(|c| c.min_element() < 0.0).count();
             if negative > 0 {
                 problems.push(format!("{negative} negative irradiance or radiance values"));
+            }
+        }
+        ArchiveKind::Tree => {
+            let t = crate::tree_archive::TreeArchive::open(a.path(), &crate::OpenOptions { verify_checksum: false })?;
+            if let Err(e) = pbgi::octree::validate(&t.view()) {
+                problems.push(format!("tree: {e}"));
             }
         }
         _ => {}

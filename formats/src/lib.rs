@@ -8,6 +8,8 @@
 
 // `!(x > 0.0)` is how this code rejects NaN together with out-of-range values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Index loops over fixed-size coefficient arrays read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
 
 #[cfg(target_endian = "big")]
 compile_error!("pbgi archives are little-endian and read in place; big-endian hosts are not supported");
@@ -25,6 +27,7 @@ pub mod shots;
 pub mod stored;
 pub mod surfels_archive;
 mod toml_reader;
+pub mod tree_archive;
 
 pub use container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions};
 pub use fingerprint::Fingerprint;

@@ -15,6 +15,7 @@ use pbgi_formats::container::{ArchiveKind, InputRecord, Provenance};
 use pbgi_formats::direct_archive::{self, DirectInfo};
 use pbgi_formats::scene_archive::{self, BakeSettings, SceneContents, SceneInfo};
 use pbgi_formats::surfels_archive::{self, SurfelInfo};
+use pbgi_formats::tree_archive::{self, TreeInfo};
 use pbgi_formats::{Archive, Fingerprint, OpenOptions};
 use std::path::Path;
 use xxhash_rust::xxh3::xxh3_64;
@@ -24,6 +25,7 @@ const FROZEN: &[(ArchiveKind, u32, u64)] = &[
     (ArchiveKind::Scene, 2, 0xe78bdc80b68ab1c9),
     (ArchiveKind::Surfels, 1, 0xae6e4185ba799c17),
     (ArchiveKind::Direct, 1, 0x2cfdb1a05388404f),
+    (ArchiveKind::Tree, 1, 0xa131702de5496aa8),
 ];
 
 fn provenance() -> Provenance {
@@ -134,6 +136,43 @@ fn canonical_bytes(kind: ArchiveKind) -> Vec<u8> {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("direct.pbgi");
             direct_archive::write(&path, &cols, &info, fp, "light_samples = 16\n", &provenance(), "tripwire").unwrap();
+            std::fs::read(&path).unwrap()
+        }
+        ArchiveKind::Tree => {
+            let mut cols = SurfelColumns::default();
+            for i in 0..40 {
+                let f = i as f32;
+                cols.position.push(Vec3::new((f * 0.37).fract(), (f * 0.61).fract(), (f * 0.13).fract()));
+                cols.normal.push(if i % 2 == 0 { Vec3::Y } else { Vec3::X });
+                cols.radius.push(0.05);
+                cols.material.push(0);
+                cols.reflectance.push(Rgb::splat(0.5));
+                cols.triangle.push(0);
+            }
+            let radiance: Vec<Rgb> = (0..40).map(|i| Rgb::splat(i as f32 * 0.01)).collect();
+            let mut emission = vec![Rgb::ZERO; 40];
+            emission[3] = Rgb::splat(2.0);
+            let tree = pbgi::octree::build(
+                cols.view(),
+                &radiance,
+                Some(&emission),
+                &Default::default(),
+                &pbgi::progress::Silent,
+            );
+            let info = TreeInfo {
+                surfels: 40,
+                nodes: tree.nodes.size.len() as u64,
+                leaves: 0,
+                depth: 0,
+                leaf_size: 8,
+                max_depth: 21,
+                root_min: tree.root_min.to_array(),
+                root_size: tree.root_size,
+                uniform_radius: 0.05,
+            };
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("tree.pbgi");
+            tree_archive::write(&path, &tree, &info, fp, "leaf_size = 8\n", &provenance(), "tripwire").unwrap();
             std::fs::read(&path).unwrap()
         }
         other => panic!("no canonical archive for {other} yet"),

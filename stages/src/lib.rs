@@ -4,5 +4,7 @@
 
 // `!(x > 0.0)` is how this code rejects NaN together with out-of-range values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Index loops over fixed-size coefficient arrays read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
 
 pub mod cli;

@@ -9,6 +9,7 @@ pub fn bin(name: &str) -> PathBuf {
         "surfelize" => PathBuf::from(env!("CARGO_BIN_EXE_surfelize")),
         "pbgi-dump" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-dump")),
         "bake-direct" => PathBuf::from(env!("CARGO_BIN_EXE_bake-direct")),
+        "build-tree" => PathBuf::from(env!("CARGO_BIN_EXE_build-tree")),
         other => panic!("unknown binary {other}"),
     }
 }

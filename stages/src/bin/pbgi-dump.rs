@@ -9,6 +9,7 @@ use pbgi_formats::container::{Archive, ArchiveKind, Scalar};
 use pbgi_formats::direct_archive::DirectArchive;
 use pbgi_formats::inspect::{self, Summary};
 use pbgi_formats::surfels_archive::SurfelsArchive;
+use pbgi_formats::tree_archive::TreeArchive;
 use pbgi_formats::{OpenOptions, ply};
 use pbgi_stages::cli;
 use serde_json::{Value, json};
@@ -36,6 +37,12 @@ struct Args {
     /// or by outgoing direct radiance when its direct archive is given too.
     #[arg(long, value_name = "OUT")]
     ply: Option<PathBuf>,
+    /// Show node N of a tree archive.
+    #[arg(long, value_name = "N")]
+    node: Option<usize>,
+    /// Draw the top DEPTH levels of a tree archive as an indented tree.
+    #[arg(long, value_name = "DEPTH")]
+    tree: Option<u32>,
     /// Deep validation: payload checksum, every float finite, per-kind invariants.
     #[arg(long)]
     check: bool,
@@ -205,6 +212,19 @@ fn dump_one(args: &Args, path: &Path, opts: &OpenOptions, out: &mut impl Write) 
             let head = format!("  {:<16} {:<8} {:>10} {:>10}", s.name(), type_name(s), s.count, s.len);
             match inspect::column_stats(&a, s) {
                 Some(stats) => {
+                    // Wide records (SH coefficients, BVH nodes) get one line over all components.
+                    let stats = if stats.len() > 4 {
+                        let n = stats.len() as f64;
+                        vec![inspect::ComponentStats {
+                            min: stats.iter().map(|c| c.min).fold(f64::INFINITY, f64::min),
+                            max: stats.iter().map(|c| c.max).fold(f64::NEG_INFINITY, f64::max),
+                            mean: stats.iter().map(|c| c.mean).sum::<f64>() / n,
+                            nan: stats.iter().map(|c| c.nan).sum(),
+                            inf: stats.iter().map(|c| c.inf).sum(),
+                        }]
+                    } else {
+                        stats
+                    };
                     for (k, c) in stats.iter().enumerate() {
                         let lead = if k == 0 {
                             head.clone()
@@ -225,6 +245,39 @@ fn dump_one(args: &Args, path: &Path, opts: &OpenOptions, out: &mut impl Write) 
                 None => writeln!(out, "{head}")?,
             }
         }
+    }
+    if a.kind() == ArchiveKind::Tree && (args.verbose || args.node.is_some() || args.tree.is_some()) {
+        let t = TreeArchive::open(path, opts)?;
+        let view = t.view();
+        if args.verbose {
+            let r = inspect::tree_report(&a, &view);
+            writeln!(out, "  bytes per node {:.1}", r.bytes_per_node)?;
+            let hist = |h: &[u64]| {
+                h.iter()
+                    .enumerate()
+                    .filter(|(_, n)| **n > 0)
+                    .map(|(k, n)| format!("{k}:{n}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            writeln!(out, "  nodes per depth  {}", hist(&r.depth_histogram))?;
+            writeln!(out, "  leaves by size   {}", hist(&r.leaf_occupancy))?;
+        }
+        if let Some(n) = args.node {
+            if n >= view.node_count() {
+                bail!("{}: node {n} is out of range (the tree has {})", path.display(), view.node_count());
+            }
+            for (k, v) in inspect::node_rows(&view, n) {
+                writeln!(out, "  node {n} {k:<16} {v}")?;
+            }
+        }
+        if let Some(d) = args.tree {
+            for line in inspect::tree_outline(&view, d) {
+                writeln!(out, "  {line}")?;
+            }
+        }
+    } else if args.node.is_some() || args.tree.is_some() {
+        bail!("{}: --node and --tree need a tree archive, this is a {} archive", path.display(), a.kind());
     }
     if let Some(n) = args.surfel {
         let row = entity_rows(&a, n)?;

@@ -1,0 +1,791 @@
+//! The point hierarchy: an octree over the surfels with spherical-harmonic clusters
+//! (Christensen 2008, "Point-Based Approximate Color Bleeding", §3–4).
+//!
+//! - **Shape.** The root is the cube around the surfels (a non-cubic root would leave
+//!   gaps between aggregated disks of neighbouring cells). Surfels are sorted by the
+//!   63-bit Morton code of their position in that cube; a node is a run of equal code
+//!   prefixes, split into its non-empty octants. Chains of single-child nodes are
+//!   collapsed, and consecutive octants (in Morton order) whose surfels fit one leaf
+//!   together are one leaf, so leaves are full rather than scattered over cells with
+//!   one or two surfels each (which nearly halves the node count, and with it the
+//!   bytes per surfel of tree.pbgi). A run longer than `leaf_size` at the depth limit (coincident or
+//!   duplicate surfels) is split by index into up to eight equal parts, so the depth is
+//!   bounded whatever the input.
+//! - **Layout.** Nodes are stored depth first; `size[i]` is the number of nodes in the
+//!   subtree of `i` (itself included), so its first child is `i + 1`, its next sibling
+//!   `i + size[i]`, and a traversal is a forward scan that skips refused subtrees. A
+//!   node's surfels are the contiguous range `range[i]` of the surfels in tree order.
+//! - **Per node.** Bounding sphere (enclosing the children's spheres, so children are
+//!   inside their parent), total area, the cosine of the half-angle of the cone about the
+//!   area-weighted mean normal that holds every normal below (for back-face culling of
+//!   whole clusters; the axis itself is not stored: it is the direction of the SH
+//!   area coefficients of band 1, which are Â₁·0.488603·Σ aᵢ(nᵢ,y, nᵢ,z, nᵢ,x)), and SH coefficients ([`crate::sh`]) of the projected area
+//!   A(ω) = Σ aᵢ max(0, nᵢ·ω) and of the projected reflected power
+//!   P(ω) = Σ Lᵢ aᵢ max(0, nᵢ·ω) per colour channel; a parent's coefficients are the sum
+//!   of its children's. A cluster's radiance toward ω is P(ω)/A(ω), both clamped at
+//!   zero. Emitted power is kept apart, sparsely, for the nodes that hold emitters.
+//!
+//! The build is deterministic: the same surfels give the same bytes on any thread count.
+
+use crate::Rgb;
+use crate::progress::Progress;
+use crate::sh::{self, Sh9};
+use crate::surfelize::Surfels;
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Morton levels available in 63 bits.
+pub const MORTON_LEVELS: u32 = 21;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TreeParams {
+    /// Most surfels a leaf holds (except where the depth limit forces more splits).
+    pub leaf_size: u32,
+    /// Octree levels before runs are split by index, at most [`MORTON_LEVELS`].
+    pub max_depth: u32,
+}
+
+impl Default for TreeParams {
+    fn default() -> Self {
+        TreeParams { leaf_size: 8, max_depth: MORTON_LEVELS }
+    }
+}
+
+/// The nodes, as columns.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Nodes {
+    pub center: Vec<Vec3>,
+    pub radius: Vec<f32>,
+    pub area: Vec<f32>,
+    /// Cosine of the half-angle of the normal cone about [`TreeView::axis`].
+    pub cone_cos: Vec<f32>,
+    /// `[first, count]` of the node's surfels in tree order.
+    pub range: Vec<[u32; 2]>,
+    /// Nodes in the subtree, the node itself included.
+    pub size: Vec<u32>,
+    pub sh_area: Vec<Sh9>,
+    /// 9 coefficients per channel (R, G, B).
+    pub sh_power: Vec<[f32; 27]>,
+    /// Nodes holding emitters, ascending, and their emitted-power coefficients.
+    pub emit_node: Vec<u32>,
+    pub sh_emit: Vec<[f32; 27]>,
+}
+
+/// Surfel columns in tree order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TreeSurfels {
+    pub position: Vec<Vec3>,
+    pub normal: Vec<Vec3>,
+    pub radius: Vec<f32>,
+    /// Outgoing (reflected) radiance.
+    pub radiance: Vec<Rgb>,
+    /// Index of each surfel in surfels.pbgi.
+    pub original: Vec<u32>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Tree {
+    pub nodes: Nodes,
+    pub surfels: TreeSurfels,
+    /// Root cube: minimum corner and edge length.
+    pub root_min: Vec3,
+    pub root_size: f32,
+}
+
+/// A borrowed tree, as read from an archive; what gather traverses.
+#[derive(Clone, Copy, Debug)]
+pub struct TreeView<'a> {
+    pub center: &'a [Vec3],
+    pub radius: &'a [f32],
+    pub area: &'a [f32],
+    pub cone_cos: &'a [f32],
+    pub range: &'a [[u32; 2]],
+    pub size: &'a [u32],
+    pub sh_area: &'a [Sh9],
+    pub sh_power: &'a [[f32; 27]],
+    pub emit_node: &'a [u32],
+    pub sh_emit: &'a [[f32; 27]],
+    pub position: &'a [Vec3],
+    pub normal: &'a [Vec3],
+    pub surfel_radius: SurfelRadius<'a>,
+    pub radiance: &'a [Rgb],
+    pub original: &'a [u32],
+}
+
+impl Tree {
+    pub fn view(&self) -> TreeView<'_> {
+        let (n, s) = (&self.nodes, &self.surfels);
+        TreeView {
+            center: &n.center,
+            radius: &n.radius,
+            area: &n.area,
+            cone_cos: &n.cone_cos,
+            range: &n.range,
+            size: &n.size,
+            sh_area: &n.sh_area,
+            sh_power: &n.sh_power,
+            emit_node: &n.emit_node,
+            sh_emit: &n.sh_emit,
+            position: &s.position,
+            normal: &s.normal,
+            surfel_radius: SurfelRadius::of(&s.radius),
+            radiance: &s.radiance,
+            original: &s.original,
+        }
+    }
+}
+
+/// Surfel radii: one for all (what surfelize makes) or one each.
+#[derive(Clone, Copy, Debug)]
+pub enum SurfelRadius<'a> {
+    Uniform(f32),
+    PerSurfel(&'a [f32]),
+}
+
+impl<'a> SurfelRadius<'a> {
+    /// `Uniform` when every radius is the same, else `PerSurfel`.
+    pub fn of(radii: &'a [f32]) -> Self {
+        match radii.first() {
+            Some(&r) if radii.iter().all(|&x| x == r) => SurfelRadius::Uniform(r),
+            _ => SurfelRadius::PerSurfel(radii),
+        }
+    }
+
+    #[inline]
+    pub fn get(&self, i: usize) -> f32 {
+        match self {
+            SurfelRadius::Uniform(r) => *r,
+            SurfelRadius::PerSurfel(r) => r[i],
+        }
+    }
+
+    /// Number of per-surfel values (`None` when uniform).
+    pub fn per_surfel_len(&self) -> Option<usize> {
+        match self {
+            SurfelRadius::Uniform(_) => None,
+            SurfelRadius::PerSurfel(r) => Some(r.len()),
+        }
+    }
+}
+
+impl TreeView<'_> {
+    /// Unit area-weighted mean normal of node `i` (+z when the normals cancel).
+    #[inline]
+    pub fn axis(&self, i: usize) -> Vec3 {
+        let c = &self.sh_area[i];
+        mean_normal(Vec3::new(c[3], c[1], c[2]))
+    }
+
+    pub fn node_count(&self) -> usize {
+        self.size.len()
+    }
+
+    pub fn is_leaf(&self, i: usize) -> bool {
+        self.size[i] == 1
+    }
+
+    /// Children of node `i`, in order.
+    pub fn children(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        let end = i + self.size[i] as usize;
+        let mut c = i + 1;
+        std::iter::from_fn(move || {
+            if c >= end {
+                return None;
+            }
+            let this = c;
+            c += self.size[c].max(1) as usize;
+            Some(this)
+        })
+    }
+
+    /// Projected area of node `i` toward unit `d`, clamped at zero.
+    pub fn projected_area(&self, i: usize, d: Vec3) -> f32 {
+        sh::eval(&self.sh_area[i], d).max(0.0)
+    }
+
+    /// Projected reflected power of node `i` toward unit `d`, clamped at zero.
+    pub fn projected_power(&self, i: usize, d: Vec3) -> Rgb {
+        sh::eval_rgb(&self.sh_power[i], d).max(Rgb::ZERO)
+    }
+
+    /// Depth of every node (the root is 0).
+    pub fn depths(&self) -> Vec<u32> {
+        let mut depth = vec![0u32; self.node_count()];
+        let mut stack: Vec<usize> = Vec::new();
+        for i in 0..self.node_count() {
+            while let Some(&top) = stack.last() {
+                if i < top + self.size[top] as usize {
+                    break;
+                }
+                stack.pop();
+            }
+            depth[i] = stack.len() as u32;
+            stack.push(i);
+        }
+        depth
+    }
+}
+
+/// One node while building.
+#[derive(Clone, Copy)]
+struct NodeData {
+    center: Vec3,
+    radius: f32,
+    area: f32,
+    cone_cos: f32,
+    range: [u32; 2],
+    size: u32,
+    sh_area: Sh9,
+    sh_power: [f32; 27],
+}
+
+/// Runs at least this long are split into parallel tasks.
+const PARALLEL_RUN: usize = 1 << 16;
+
+struct Builder<'a> {
+    keys: &'a [u64],
+    position: &'a [Vec3],
+    normal: &'a [Vec3],
+    radius: &'a [f32],
+    radiance: &'a [Rgb],
+    params: TreeParams,
+    progress: &'a dyn Progress,
+}
+
+impl Builder<'_> {
+    /// The subtree of surfels `[lo, hi)` whose codes agree above `level`, in preorder.
+    fn subtree(&self, lo: usize, hi: usize, level: u32) -> Vec<NodeData> {
+        let mut out = Vec::with_capacity(((hi - lo) / 3).max(1));
+        self.build(lo, hi, level, &mut out);
+        out
+    }
+
+    fn build(&self, lo: usize, hi: usize, level: u32, out: &mut Vec<NodeData>) {
+        let n = hi - lo;
+        if n <= self.params.leaf_size as usize {
+            out.push(self.leaf(lo, hi));
+            self.progress.advance(n as u64);
+            return;
+        }
+        let parts = self.split(lo, hi, level);
+        if parts.len() == 1 {
+            // One occupied octant: no node of its own (chain collapse).
+            let (a, b, l) = parts[0];
+            return self.build(a, b, l, out);
+        }
+        let at = out.len();
+        out.push(self.leaf(lo, lo)); // placeholder, completed below
+        if n >= PARALLEL_RUN {
+            let subtrees: Vec<Vec<NodeData>> = parts.par_iter().map(|&(a, b, l)| self.subtree(a, b, l)).collect();
+            for s in subtrees {
+                out.extend_from_slice(&s);
+            }
+        } else {
+            for &(a, b, l) in &parts {
+                self.build(a, b, l, out);
+            }
+        }
+        out[at] = self.internal(out, at, lo, hi);
+    }
+
+    /// The parts of `[lo, hi)` one level down: its non-empty octants, or equal index
+    /// chunks once the depth limit is reached. Each part carries its next level.
+    fn split(&self, lo: usize, hi: usize, level: u32) -> Vec<(usize, usize, u32)> {
+        if level >= self.params.max_depth.min(MORTON_LEVELS) {
+            let chunk = (hi - lo).div_ceil(8).max(1);
+            return (lo..hi).step_by(chunk).map(|a| (a, (a + chunk).min(hi), level)).collect();
+        }
+        let shift = 3 * (MORTON_LEVELS - 1 - level);
+        let run = &self.keys[lo..hi];
+        let mut parts: Vec<(usize, usize, u32)> = Vec::with_capacity(8);
+        let mut a = 0;
+        for digit in 0..8u64 {
+            let b = a + run[a..].partition_point(|&k| (k >> shift) & 7 <= digit);
+            if b > a {
+                // Consecutive octants that fit one leaf together become one leaf.
+                let leaf = self.params.leaf_size as usize;
+                match parts.last_mut() {
+                    Some(last) if last.1 == lo + a && (last.1 - last.0) + (b - a) <= leaf && b - a <= leaf => {
+                        last.1 = lo + b;
+                    }
+                    _ => parts.push((lo + a, lo + b, level + 1)),
+                }
+            }
+            a = b;
+        }
+        parts
+    }
+
+    fn leaf(&self, lo: usize, hi: usize) -> NodeData {
+        let mut d = NodeData {
+            center: Vec3::ZERO,
+            radius: 0.0,
+            area: 0.0,
+            cone_cos: 1.0,
+            range: [lo as u32, (hi - lo) as u32],
+            size: 1,
+            sh_area: [0.0; 9],
+            sh_power: [0.0; 27],
+        };
+        if hi == lo {
+            return d;
+        }
+        let (mut min, mut max) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+        for i in lo..hi {
+            min = min.min(self.position[i]);
+            max = max.max(self.position[i]);
+        }
+        d.center = 0.5 * (min + max);
+        for i in lo..hi {
+            let r = self.radius[i];
+            let a = std::f32::consts::PI * r * r;
+            let n = self.normal[i];
+            d.radius = d.radius.max(self.position[i].distance(d.center) + r);
+            d.area += a;
+            let s = sh::projected_disk(n, a);
+            let l = self.radiance[i];
+            for k in 0..9 {
+                d.sh_area[k] += s[k];
+                d.sh_power[k] += l.x * s[k];
+                d.sh_power[9 + k] += l.y * s[k];
+                d.sh_power[18 + k] += l.z * s[k];
+            }
+        }
+        let mean = mean_normal(Vec3::new(d.sh_area[3], d.sh_area[1], d.sh_area[2]));
+        d.cone_cos = (lo..hi).map(|i| self.normal[i].dot(mean)).fold(1.0f32, f32::min);
+        d
+    }
+
+    /// Completes the internal node at `at` from its children, which follow it in `out`.
+    fn internal(&self, out: &[NodeData], at: usize, lo: usize, hi: usize) -> NodeData {
+        let size = out.len() - at;
+        let mut child_at = [0usize; 8];
+        let mut count = 0;
+        let mut c = at + 1;
+        while c < out.len() {
+            child_at[count] = c;
+            count += 1;
+            c += out[c].size as usize;
+        }
+        let children = &child_at[..count];
+        let mut d = out[at];
+        d.size = size as u32;
+        d.range = [lo as u32, (hi - lo) as u32];
+        let (mut min, mut max) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+        for &c in children {
+            min = min.min(out[c].center - Vec3::splat(out[c].radius));
+            max = max.max(out[c].center + Vec3::splat(out[c].radius));
+        }
+        d.center = 0.5 * (min + max);
+        d.radius = children.iter().map(|&c| out[c].center.distance(d.center) + out[c].radius).fold(0.0, f32::max);
+        for &c in children {
+            let ch = &out[c];
+            d.area += ch.area;
+            for k in 0..9 {
+                d.sh_area[k] += ch.sh_area[k];
+            }
+            for k in 0..27 {
+                d.sh_power[k] += ch.sh_power[k];
+            }
+        }
+        let axis = |sh: &Sh9| mean_normal(Vec3::new(sh[3], sh[1], sh[2]));
+        let mean = axis(&d.sh_area);
+        // Cone holding each child's cone: half-angle = max(angle to child axis + child's).
+        let half = children
+            .iter()
+            .map(|&c| {
+                let ch = &out[c];
+                mean.dot(axis(&ch.sh_area)).clamp(-1.0, 1.0).acos() + ch.cone_cos.clamp(-1.0, 1.0).acos()
+            })
+            .fold(0.0f32, f32::max)
+            .min(std::f32::consts::PI);
+        d.cone_cos = half.cos();
+        d
+    }
+}
+
+fn mean_normal(sum: Vec3) -> Vec3 {
+    let n = sum.normalize_or_zero();
+    if n == Vec3::ZERO { Vec3::Z } else { n }
+}
+
+/// Builds the tree over `surfels` with their outgoing `radiance` and, for emitters,
+/// `emission`.
+pub fn build(
+    surfels: Surfels<'_>,
+    radiance: &[Rgb],
+    emission: Option<&[Rgb]>,
+    params: &TreeParams,
+    progress: &dyn Progress,
+) -> Tree {
+    let n = surfels.len();
+    progress.phase("sort", n as u64);
+    let bounds = crate::bounds::Aabb::from_points(surfels.position);
+    let size = bounds.extent().max_element().max(f32::MIN_POSITIVE);
+    let (min, scale) = (bounds.min, f64::from(1u32 << MORTON_LEVELS) / f64::from(size));
+    let cells = f64::from((1u32 << MORTON_LEVELS) - 1);
+    let mut order: Vec<(u64, u32)> = surfels
+        .position
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = |v: f32, m: f32| ((f64::from(v) - f64::from(m)) * scale).floor().clamp(0.0, cells) as u32;
+            (crate::morton::encode(q(p.x, min.x), q(p.y, min.y), q(p.z, min.z)), i as u32)
+        })
+        .collect();
+    crate::radix_sort::sort_by_key(&mut order, |o| o.0);
+    progress.advance(n as u64);
+
+    let pick = |o: &(u64, u32)| o.1 as usize;
+    let ts = TreeSurfels {
+        position: order.par_iter().map(|o| surfels.position[pick(o)]).collect(),
+        normal: order.par_iter().map(|o| surfels.normal[pick(o)]).collect(),
+        radius: order.par_iter().map(|o| surfels.radius[pick(o)]).collect(),
+        radiance: order.par_iter().map(|o| radiance[pick(o)]).collect(),
+        original: order.par_iter().map(|o| o.1).collect(),
+    };
+    let sorted_emission: Option<Vec<Rgb>> = emission.map(|e| order.par_iter().map(|o| e[pick(o)]).collect());
+    let keys: Vec<u64> = order.par_iter().map(|o| o.0).collect();
+    drop(order);
+
+    progress.phase("nodes", n as u64);
+    let builder = Builder {
+        keys: &keys,
+        position: &ts.position,
+        normal: &ts.normal,
+        radius: &ts.radius,
+        radiance: &ts.radiance,
+        params: *params,
+        progress,
+    };
+    let data = if n == 0 { Vec::new() } else { builder.subtree(0, n, 0) };
+
+    let mut nodes = Nodes {
+        center: data.par_iter().map(|d| d.center).collect(),
+        radius: data.par_iter().map(|d| d.radius).collect(),
+        area: data.par_iter().map(|d| d.area).collect(),
+        cone_cos: data.par_iter().map(|d| d.cone_cos).collect(),
+        range: data.par_iter().map(|d| d.range).collect(),
+        size: data.par_iter().map(|d| d.size).collect(),
+        sh_area: data.par_iter().map(|d| d.sh_area).collect(),
+        sh_power: data.par_iter().map(|d| d.sh_power).collect(),
+        ..Default::default()
+    };
+    if let Some(e) = &sorted_emission {
+        let (emit_node, sh_emit) = emitted_power_sparse(&nodes, &ts, e);
+        nodes.emit_node = emit_node;
+        nodes.sh_emit = sh_emit;
+    }
+    Tree { nodes, surfels: ts, root_min: min, root_size: size }
+}
+
+/// Emitted-power coefficients of the nodes holding emitters (ascending), bottom up:
+/// children follow their parent in preorder, so a reverse scan sees them first.
+fn emitted_power_sparse(nodes: &Nodes, ts: &TreeSurfels, emission: &[Rgb]) -> (Vec<u32>, Vec<[f32; 27]>) {
+    let nn = nodes.size.len();
+    let mut sums: Vec<Option<[f32; 27]>> = vec![None; nn];
+    for i in (0..nn).rev() {
+        let mut acc: Option<[f32; 27]> = None;
+        let mut add = |c: &[f32; 27]| {
+            let a = acc.get_or_insert([0.0; 27]);
+            for k in 0..27 {
+                a[k] += c[k];
+            }
+        };
+        if nodes.size[i] == 1 {
+            let [first, count] = nodes.range[i];
+            for s in first as usize..(first + count) as usize {
+                let e = emission[s];
+                if e.max_element() > 0.0 {
+                    let r = ts.radius[s];
+                    let sh = sh::projected_disk(ts.normal[s], std::f32::consts::PI * r * r);
+                    let mut c = [0.0f32; 27];
+                    for k in 0..9 {
+                        c[k] = e.x * sh[k];
+                        c[9 + k] = e.y * sh[k];
+                        c[18 + k] = e.z * sh[k];
+                    }
+                    add(&c);
+                }
+            }
+        } else {
+            let end = i + nodes.size[i] as usize;
+            let mut c = i + 1;
+            while c < end {
+                if let Some(v) = &sums[c] {
+                    add(v);
+                }
+                c += nodes.size[c] as usize;
+            }
+        }
+        sums[i] = acc;
+    }
+    let mut emit_node = Vec::new();
+    let mut sh_emit = Vec::new();
+    for (i, v) in sums.into_iter().enumerate() {
+        if let Some(v) = v {
+            emit_node.push(i as u32);
+            sh_emit.push(v);
+        }
+    }
+    (emit_node, sh_emit)
+}
+
+/// Checks a tree's invariants: every surfel in exactly one leaf (leaves partition the
+/// surfels in order), children's ranges partition their parent's, subtree sizes add up,
+/// children inside the parent's sphere, areas and coefficient sums consistent, emitter
+/// list ascending. Returns the first violation found.
+pub fn validate(t: &TreeView<'_>) -> Result<(), String> {
+    let nn = t.node_count();
+    let ns = t.position.len();
+    let lens = [
+        t.center.len(),
+        t.radius.len(),
+        t.area.len(),
+        t.cone_cos.len(),
+        t.range.len(),
+        t.sh_area.len(),
+        t.sh_power.len(),
+    ];
+    if lens.iter().any(|&l| l != nn) {
+        return Err(format!("node columns differ in length: {lens:?} vs {nn}"));
+    }
+    let slens = [t.normal.len(), t.surfel_radius.per_surfel_len().unwrap_or(ns), t.radiance.len(), t.original.len()];
+    if slens.iter().any(|&l| l != ns) {
+        return Err(format!("surfel columns differ in length: {slens:?} vs {ns}"));
+    }
+    if t.emit_node.len() != t.sh_emit.len() || t.emit_node.windows(2).any(|w| w[0] >= w[1]) {
+        return Err("emitter nodes are not an ascending list matching their coefficients".into());
+    }
+    if t.emit_node.last().is_some_and(|&e| e as usize >= nn) {
+        return Err("an emitter node is out of range".into());
+    }
+    if nn == 0 {
+        return if ns == 0 { Ok(()) } else { Err(format!("{ns} surfels but no nodes")) };
+    }
+    if t.size[0] as usize != nn || t.range[0] != [0, ns as u32] {
+        return Err("the root does not span every node and surfel".into());
+    }
+    let mut seen = vec![false; ns];
+    let mut next_leaf_start = 0u32;
+    let rel = |a: f32, b: f32| (a - b).abs() <= 1e-4 * a.abs().max(b.abs()).max(1e-30);
+    for i in 0..nn {
+        let size = t.size[i] as usize;
+        if size == 0 || i + size > nn {
+            return Err(format!("node {i}: subtree size {size} runs past the end"));
+        }
+        let [first, count] = t.range[i];
+        if u64::from(first) + u64::from(count) > ns as u64 {
+            return Err(format!("node {i}: surfel range {first}+{count} outside {ns}"));
+        }
+        if size == 1 {
+            if first != next_leaf_start {
+                return Err(format!("leaf {i} starts at surfel {first}, expected {next_leaf_start}"));
+            }
+            next_leaf_start = first + count;
+            for s in first..first + count {
+                let s = s as usize;
+                if std::mem::replace(&mut seen[s], true) {
+                    return Err(format!("surfel {s} is in two leaves"));
+                }
+                if t.position[s].distance(t.center[i]) + t.surfel_radius.get(s) > t.radius[i] * (1.0 + 1e-5) + 1e-30 {
+                    return Err(format!("surfel {s} pokes out of leaf {i}'s sphere"));
+                }
+            }
+            let area: f32 =
+                (first..first + count).map(|s| std::f32::consts::PI * t.surfel_radius.get(s as usize).powi(2)).sum();
+            if !rel(area, t.area[i]) {
+                return Err(format!("leaf {i}: area {} but its surfels sum to {area}", t.area[i]));
+            }
+            continue;
+        }
+        let (mut sizes, mut area, mut at) = (1usize, 0.0f32, first);
+        let mut dc = 0.0f32;
+        for c in t.children(i) {
+            sizes += t.size[c] as usize;
+            area += t.area[c];
+            dc += t.sh_power[c][0] + t.sh_power[c][9] + t.sh_power[c][18];
+            if t.range[c][0] != at {
+                return Err(format!("child {c} of {i} starts at surfel {}, expected {at}", t.range[c][0]));
+            }
+            at += t.range[c][1];
+            if t.center[c].distance(t.center[i]) + t.radius[c] > t.radius[i] * (1.0 + 1e-5) + 1e-30 {
+                return Err(format!("child {c} is not inside parent {i}'s sphere"));
+            }
+        }
+        if sizes != size {
+            return Err(format!("node {i}: children's sizes sum to {}, not {}", sizes - 1, size - 1));
+        }
+        if at != first + count {
+            return Err(format!("node {i}: children cover surfels up to {at}, not {}", first + count));
+        }
+        if !rel(area, t.area[i]) {
+            return Err(format!("node {i}: area {} but its children sum to {area}", t.area[i]));
+        }
+        let own = t.sh_power[i][0] + t.sh_power[i][9] + t.sh_power[i][18];
+        if !rel(dc, own) && (dc - own).abs() > 1e-6 * own.abs().max(1e-20) {
+            return Err(format!("node {i}: power {own} but its children sum to {dc}"));
+        }
+    }
+    if let Some(s) = seen.iter().position(|&v| !v) {
+        return Err(format!("surfel {s} is in no leaf"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::Silent;
+    use crate::rng::Pcg32;
+    use crate::surfelize::SurfelColumns;
+
+    fn cloud(n: usize, seed: u64, f: impl Fn(&mut Pcg32) -> (Vec3, Vec3)) -> (SurfelColumns, Vec<Rgb>) {
+        let mut rng = Pcg32::new(seed, 3);
+        let mut s = SurfelColumns::default();
+        let mut radiance = Vec::new();
+        for i in 0..n {
+            let (p, nrm) = f(&mut rng);
+            s.position.push(p);
+            s.normal.push(nrm);
+            s.radius.push(0.01 + 0.001 * (i % 3) as f32);
+            s.material.push(0);
+            s.reflectance.push(Rgb::splat(0.5));
+            s.triangle.push(0);
+            radiance.push(Rgb::new(rng.next_f32(), rng.next_f32(), rng.next_f32()));
+        }
+        (s, radiance)
+    }
+
+    fn random_sphere(rng: &mut Pcg32) -> (Vec3, Vec3) {
+        let d = crate::sampling::square_to_cosine_hemisphere(glam::Vec2::new(rng.next_f32(), rng.next_f32()));
+        let d = if rng.next_f32() < 0.5 { d } else { -d };
+        (d * 2.0 + Vec3::new(0.5, -1.0, 3.0), d)
+    }
+
+    fn directions(n: usize) -> Vec<Vec3> {
+        let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+        (0..n)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+                let r = (1.0 - z * z).sqrt();
+                Vec3::new(r * (golden * i as f32).cos(), r * (golden * i as f32).sin(), z)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_random_cloud_builds_a_valid_tree_with_small_leaves() {
+        let (s, l) = cloud(20_000, 1, random_sphere);
+        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let v = t.view();
+        validate(&v).unwrap();
+        assert!((0..v.node_count()).filter(|&i| v.is_leaf(i)).all(|i| v.range[i][1] <= 8));
+        assert!(v.node_count() < 20_000 / 2, "{} nodes", v.node_count());
+    }
+
+    #[test]
+    fn node_coefficients_are_the_sum_of_their_surfels_in_every_direction() {
+        let (s, l) = cloud(3000, 2, random_sphere);
+        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let v = t.view();
+        for node in [0usize, 1, v.node_count() / 2, v.node_count() - 1] {
+            let [first, count] = v.range[node];
+            for d in directions(50) {
+                let (mut area, mut power) = (0.0f64, [0.0f64; 3]);
+                for i in first as usize..(first + count) as usize {
+                    let a = std::f32::consts::PI * v.surfel_radius.get(i).powi(2);
+                    let c = sh::eval(&sh::projected_disk(v.normal[i], a), d);
+                    area += f64::from(c);
+                    for k in 0..3 {
+                        power[k] += f64::from(v.radiance[i][k] * c);
+                    }
+                }
+                let got = sh::eval(&v.sh_area[node], d);
+                assert!((f64::from(got) - area).abs() <= 1e-4 * area.abs().max(1e-3), "node {node}: {got} vs {area}");
+                let p = sh::eval_rgb(&v.sh_power[node], d);
+                for k in 0..3 {
+                    assert!((f64::from(p[k]) - power[k]).abs() <= 1e-4 * power[k].abs().max(1e-3));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn tiny_clouds_and_degenerate_ones() {
+        for n in [0usize, 1, 2] {
+            let (s, l) = cloud(n, 3, random_sphere);
+            let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+            validate(&t.view()).unwrap();
+            assert_eq!(t.view().node_count(), usize::from(n > 0));
+        }
+        // Every surfel at one point: split by index at the depth limit, leaves of 8.
+        let (s, l) = cloud(1000, 4, |_| (Vec3::new(1.0, 2.0, 3.0), Vec3::Y));
+        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let v = t.view();
+        validate(&v).unwrap();
+        assert!((0..v.node_count()).filter(|&i| v.is_leaf(i)).all(|i| v.range[i][1] <= 8));
+        assert!(v.depths().iter().max().copied().unwrap_or(0) <= 5);
+        // All coplanar.
+        let (s, l) = cloud(5000, 5, |r| (Vec3::new(r.next_f32(), 0.0, r.next_f32()), Vec3::Y));
+        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        validate(&t.view()).unwrap();
+        assert!(t.view().cone_cos.iter().all(|&c| c > 0.9999), "coplanar cones are tight");
+        assert!((0..t.view().node_count()).all(|i| (t.view().axis(i) - Vec3::Y).length() < 1e-5));
+    }
+
+    #[test]
+    fn extreme_scales_and_offsets_build_valid_trees() {
+        for (scale, offset) in [(1e-4f32, 0.0f32), (1e4, 0.0), (1.0, 1e5)] {
+            let (mut s, l) = cloud(4000, 6, random_sphere);
+            for (p, r) in s.position.iter_mut().zip(s.radius.iter_mut()) {
+                *p = *p * scale + Vec3::splat(offset);
+                *r *= scale;
+            }
+            let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+            validate(&t.view()).unwrap_or_else(|e| panic!("scale {scale} offset {offset}: {e}"));
+            assert!((0..t.view().node_count()).filter(|&i| t.view().is_leaf(i)).all(|i| t.view().range[i][1] <= 8));
+        }
+    }
+
+    #[test]
+    fn same_tree_on_one_thread() {
+        let (s, l) = cloud(200_000, 7, random_sphere);
+        let a = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let b = pool.install(|| build(s.view(), &l, None, &TreeParams::default(), &Silent));
+        assert!(a == b);
+    }
+
+    #[test]
+    fn emitters_are_kept_apart() {
+        let (s, l) = cloud(500, 8, random_sphere);
+        let mut e = vec![Rgb::ZERO; 500];
+        e[17] = Rgb::splat(10.0);
+        let t = build(s.view(), &l, Some(&e), &TreeParams::default(), &Silent);
+        let v = t.view();
+        validate(&v).unwrap();
+        assert!(v.emit_node.contains(&0) && !v.emit_node.is_empty());
+        let leaf = (0..v.node_count()).find(|&i| {
+            v.is_leaf(i) && (v.range[i][0]..v.range[i][0] + v.range[i][1]).any(|k| v.original[k as usize] == 17)
+        });
+        assert!(v.emit_node.contains(&(leaf.unwrap() as u32)));
+        assert!(v.sh_emit[0][0] > 0.0);
+    }
+
+    #[test]
+    fn corrupt_trees_fail_validation() {
+        let (s, l) = cloud(2000, 9, random_sphere);
+        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let mut bad = t.clone();
+        bad.nodes.radius[0] *= 0.5;
+        assert!(validate(&bad.view()).is_err());
+        let mut bad = t.clone();
+        bad.nodes.size[1] += 1;
+        assert!(validate(&bad.view()).is_err());
+        let mut bad = t.clone();
+        let last = bad.nodes.area.len() - 1;
+        bad.nodes.area[last] *= 2.0;
+        assert!(validate(&bad.view()).is_err());
+    }
+}
