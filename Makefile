@@ -3,18 +3,18 @@
 # make reruns exactly the stages an edit invalidates.
 
 SCENE ?= cornell-box
-SCENE_DIR := scenes/$(SCENE)
-OUT := out/$(SCENE)
-BIN := target/release
+SCENE_DIR ?= scenes/$(SCENE)
+OUT ?= out/$(SCENE)
+BIN ?= target/release
 CARGO ?= cargo
 
-STAGES := surfelize bake-direct build-tree pbgi-dump
+STAGES := surfelize bake-direct build-tree gather pbgi-dump pbgi-reference pbgi-compare
 STAGE_BINS := $(addprefix $(BIN)/,$(STAGES))
 RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') \
 	Cargo.toml formats/Cargo.toml stages/Cargo.toml $(wildcard Cargo.lock)
 
 .DELETE_ON_ERROR:
-.PHONY: all render build test lint bench clean
+.PHONY: all render bake build test lint bench clean reference
 
 all: render
 
@@ -38,8 +38,30 @@ $(OUT)/direct.pbgi: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(BIN)/bake-direct
 $(OUT)/tree.pbgi: $(OUT)/surfels.pbgi $(OUT)/direct.pbgi $(BIN)/build-tree
 	$(BIN)/build-tree $(OUT)
 
-render: $(OUT)/tree.pbgi $(BIN)/pbgi-dump
-	@$(BIN)/pbgi-dump $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(OUT)/direct.pbgi $(OUT)/tree.pbgi
+bake: $(OUT)/tree.pbgi
+
+# Shots: every [[shot]] name in shots.toml, or the one named by SHOT=. Each shot's
+# render depends on shots.toml and the bake, never the other way round, so editing a
+# camera reruns gather alone.
+SHOTS_FILE := $(SCENE_DIR)/shots.toml
+ALL_SHOTS := $(shell sed -n 's/^[[:space:]]*name[[:space:]]*=[[:space:]]*"\([^"]*\)".*/\1/p' $(SHOTS_FILE) 2>/dev/null)
+SHOT ?= $(ALL_SHOTS)
+RENDERS := $(foreach s,$(SHOT),$(OUT)/$(s).exr)
+
+$(OUT)/%.exr: $(SHOTS_FILE) $(OUT)/scene.pbgi $(OUT)/tree.pbgi $(BIN)/gather
+	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $*
+
+render: $(RENDERS)
+
+# A converged path-traced reference per shot (the error figures' ground truth):
+# REF_SPP samples per pixel, path length 3 (direct light plus one indirect bounce, what
+# gather computes).
+REF_SPP ?= 1024
+REF_DEPTH ?= 3
+$(OUT)/%.ref.exr: $(SHOTS_FILE) $(OUT)/scene.pbgi $(BIN)/pbgi-reference
+	$(BIN)/pbgi-reference $(OUT) --shots $(SHOTS_FILE) --shot $* --spp $(REF_SPP) --max-depth $(REF_DEPTH)
+
+reference: $(foreach s,$(SHOT),$(OUT)/$(s).ref.exr)
 
 test:
 	$(CARGO) test --workspace --locked

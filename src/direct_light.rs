@@ -212,9 +212,14 @@ pub struct Scratch {
 /// Shadow ray from the receiver toward `target` (a point on a surface with normal
 /// `target_normal`, or `None` for a point in space); true when something is in between.
 fn blocked(caster: &RayCaster<'_>, r: &Receiver, target: Vec3, target_normal: Option<Vec3>, rays: &mut u64) -> bool {
-    *rays += 1;
     let dir = target - r.position;
-    let ng = if r.geometric.dot(dir) >= 0.0 { r.geometric } else { -r.geometric };
+    // Light from below the geometric surface (allowed by a tilted shading normal) would
+    // reach the receiver through the surface itself: a leak. It is blocked.
+    if r.geometric.dot(dir) <= 0.0 {
+        return true;
+    }
+    *rays += 1;
+    let ng = r.geometric;
     let origin = offset_ray_origin(r.position, ng);
     let end = match target_normal {
         Some(n) => offset_ray_origin(target, if n.dot(-dir) >= 0.0 { n } else { -n }),
@@ -225,9 +230,11 @@ fn blocked(caster: &RayCaster<'_>, r: &Receiver, target: Vec3, target_normal: Op
 
 /// Whether a ray from the receiver along unit `dir` escapes to infinity.
 fn escapes(caster: &RayCaster<'_>, r: &Receiver, dir: Vec3, rays: &mut u64) -> bool {
+    if r.geometric.dot(dir) <= 0.0 {
+        return false;
+    }
     *rays += 1;
-    let ng = if r.geometric.dot(dir) >= 0.0 { r.geometric } else { -r.geometric };
-    !caster.occluded(offset_ray_origin(r.position, ng), dir, f32::INFINITY)
+    !caster.occluded(offset_ray_origin(r.position, r.geometric), dir, f32::INFINITY)
 }
 
 /// Direct irradiance at `r` from every light in `set`, with shadow rays; appends one

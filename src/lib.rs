@@ -12,14 +12,21 @@
 
 pub mod bake;
 pub mod bounds;
+pub mod bsdf;
+pub mod camera;
 pub mod direct_light;
+pub mod gather;
 pub mod light;
 pub mod material;
+pub mod metrics;
+pub mod microbuffer;
 pub mod morton;
 pub mod octree;
+pub mod path_tracer;
 pub mod progress;
 pub mod radix_sort;
 pub mod raycast;
+pub mod render;
 pub mod rng;
 pub mod sample_elimination;
 pub mod sampling;

@@ -203,6 +203,16 @@ impl TreeView<'_> {
         sh::eval(&self.sh_area[i], d).max(0.0)
     }
 
+    /// Projected area and reflected power of node `i` toward unit `d` (one basis
+    /// evaluation for both), clamped at zero.
+    #[inline]
+    pub fn projected_area_power(&self, i: usize, d: Vec3) -> (f32, Rgb) {
+        let y = sh::basis(d);
+        let dot = |c: &[f32]| c.iter().zip(y.iter()).map(|(a, b)| a * b).sum::<f32>();
+        let p = &self.sh_power[i];
+        (dot(&self.sh_area[i]).max(0.0), Rgb::new(dot(&p[0..9]), dot(&p[9..18]), dot(&p[18..27])).max(Rgb::ZERO))
+    }
+
     /// Projected reflected power of node `i` toward unit `d`, clamped at zero.
     pub fn projected_power(&self, i: usize, d: Vec3) -> Rgb {
         sh::eval_rgb(&self.sh_power[i], d).max(Rgb::ZERO)

@@ -98,6 +98,19 @@ pub struct Hit {
     pub bary: Vec2,
 }
 
+/// A closest hit prepared for shading. Both normals face the side the ray came from;
+/// `front` says whether that is the side the triangle's winding calls front.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfaceHit {
+    pub position: Vec3,
+    pub geometric: Vec3,
+    pub shading: Vec3,
+    pub material: u32,
+    pub front: bool,
+    pub triangle: u32,
+    pub t: f32,
+}
+
 /// Triangles in BVH order and the BVH over them.
 pub struct RayCaster<'a> {
     bvh: CwBvh,
@@ -225,6 +238,34 @@ impl<'a> RayCaster<'a> {
             }
         });
         best
+    }
+
+    /// The closest hit as a surface to shade: position, normals facing the incoming ray.
+    pub fn surface_hit(&self, origin: Vec3, dir: Vec3) -> Option<SurfaceHit> {
+        let hit = self.closest_hit(origin, dir, f32::INFINITY)?;
+        let t = hit.triangle as usize;
+        let v = &self.tris.positions[t];
+        let position = crate::triangle::interpolate(v, hit.bary);
+        let mut geometric = crate::triangle::geometric_normal(v).unwrap_or(-dir);
+        let mut shading = crate::triangle::interpolate(&self.tris.normals[t], hit.bary).normalize_or_zero();
+        let front = geometric.dot(dir) < 0.0;
+        if !front {
+            geometric = -geometric;
+            shading = -shading;
+        }
+        // A shading normal on the far side of the surface (or degenerate) is unusable.
+        if !(shading.is_finite() && shading.dot(geometric) > 0.0) {
+            shading = geometric;
+        }
+        Some(SurfaceHit {
+            position,
+            geometric,
+            shading,
+            material: self.tris.material[t],
+            front,
+            triangle: hit.triangle,
+            t: hit.t,
+        })
     }
 
     /// Whether anything blocks `origin + t·dir` for t in (0, tmax).

@@ -17,6 +17,7 @@ compile_error!("pbgi archives are little-endian and read in place; big-endian ho
 pub mod container;
 pub mod direct_archive;
 pub mod fingerprint;
+pub mod image_io;
 pub mod inspect;
 pub mod obj;
 pub mod ply;

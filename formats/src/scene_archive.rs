@@ -11,10 +11,12 @@
 //! | `lights` | rkyv `Vec<StoredLight>` | explicit lights (emissive triangles are found by material) |
 //! | `bvh_node` | u8 × 80 | the CwBvh nodes over the triangles, which are stored in BVH order |
 //! | `settings` | rkyv [`BakeSettings`] | bake-direct's sample counts and seed from scene.toml |
+//! | `gather` | rkyv [`StoredGatherSettings`] | gather's defaults from scene.toml |
 //! | `info` | rkyv [`SceneInfo`] | name, bounds, area, counts |
 
 use crate::container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions, Provenance};
 use crate::fingerprint::Fingerprint;
+use crate::scene_desc::GatherSettings;
 use crate::stored::{StoredLight, StoredMaterial};
 use pbgi::bake::BakeParams;
 use pbgi::direct_light::SampleCounts;
@@ -23,7 +25,7 @@ use pbgi::material::Material;
 use pbgi::scene::{Scene, Triangles};
 use std::path::Path;
 
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 #[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
 pub struct SceneInfo {
@@ -53,11 +55,45 @@ impl BakeSettings {
     }
 }
 
+#[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
+pub struct StoredGatherSettings {
+    pub max_solid_angle: f32,
+    pub resolution: u32,
+    pub near_field: f32,
+    pub light_samples: u32,
+    pub sky_samples: u32,
+}
+
+impl StoredGatherSettings {
+    pub fn from_settings(g: &GatherSettings) -> Self {
+        StoredGatherSettings {
+            max_solid_angle: g.params.max_solid_angle,
+            resolution: g.params.resolution as u32,
+            near_field: g.params.near_field,
+            light_samples: g.light_samples,
+            sky_samples: g.sky_samples,
+        }
+    }
+
+    pub fn to_settings(&self) -> GatherSettings {
+        GatherSettings {
+            params: pbgi::gather::GatherParams {
+                max_solid_angle: self.max_solid_angle,
+                resolution: self.resolution as usize,
+                near_field: self.near_field,
+            },
+            light_samples: self.light_samples,
+            sky_samples: self.sky_samples,
+        }
+    }
+}
+
 /// What goes into `scene.pbgi`: the scene with its triangles in BVH order, and the nodes.
 pub struct SceneContents<'a> {
     pub scene: &'a Scene,
     pub bvh_nodes: &'a [[u8; 80]],
     pub settings: BakeSettings,
+    pub gather: StoredGatherSettings,
     pub info: SceneInfo,
 }
 
@@ -94,6 +130,7 @@ pub fn build<'a>(
     w.meta("lights", &lights)?;
     w.column("bvh_node", contents.bvh_nodes);
     w.meta("settings", &contents.settings)?;
+    w.meta("gather", &contents.gather)?;
     w.meta("info", &contents.info)?;
     Ok(w)
 }
@@ -104,6 +141,7 @@ pub struct SceneArchive {
     pub materials: Vec<Material>,
     pub lights: Vec<Light>,
     pub settings: BakeSettings,
+    pub gather: GatherSettings,
     pub info: SceneInfo,
 }
 
@@ -124,7 +162,11 @@ impl SceneArchive {
             .map_err(|e| archive.invalid(e))?;
         let info = archive.meta_owned::<SceneInfo>("info")?;
         let settings = archive.meta_owned::<BakeSettings>("settings")?;
-        let s = SceneArchive { archive, materials, lights, settings, info };
+        let gather = archive.meta_owned::<StoredGatherSettings>("gather")?.to_settings();
+        if !(2..=256).contains(&gather.params.resolution) || !gather.params.max_solid_angle.is_finite() {
+            return Err(archive.invalid("gather settings out of range"));
+        }
+        let s = SceneArchive { archive, materials, lights, settings, gather, info };
         s.validate()?;
         Ok(s)
     }

@@ -10,6 +10,7 @@ use crate::toml_reader::{DescError, Doc, TableReader};
 use glam::{Affine3A, Quat, Vec3};
 use pbgi::Rgb;
 use pbgi::bake::BakeParams;
+use pbgi::gather::GatherParams;
 use pbgi::light::{Light, LightKind};
 use pbgi::material::{Lobe, MaterialKind};
 use pbgi::surfelize::{SurfelDensity, SurfelizeParams};
@@ -54,6 +55,24 @@ pub struct SceneDesc {
     pub surfelize: SurfelizeParams,
     /// Shadow-ray counts and seed of bake-direct (the seed is `[bake] seed`, shared).
     pub bake: BakeParams,
+    /// Gather's defaults (`[gather]`); the command line overrides them.
+    pub gather: GatherSettings,
+}
+
+/// Defaults for gather from `[gather]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GatherSettings {
+    pub params: GatherParams,
+    /// Shadow rays per polygonal light per pixel sample, and sky rays.
+    pub light_samples: u32,
+    pub sky_samples: u32,
+}
+
+impl Default for GatherSettings {
+    fn default() -> Self {
+        let r = pbgi::render::RenderParams::default();
+        GatherSettings { params: r.gather, light_samples: r.light.light, sky_samples: r.light.sky }
+    }
 }
 
 impl SceneDesc {
@@ -102,8 +121,22 @@ impl SceneDesc {
             Some(b) => bake(&b)?,
             None => (SurfelizeParams::default(), BakeParams::default()),
         };
-        root.finish(&["scene", "geometry", "materials", "light", "bake"])?;
-        Ok(SceneDesc { path: path.to_owned(), name, mtl_emitters, geometry, materials, lights, surfelize, bake })
+        let gather = match root.table("gather")? {
+            Some(g) => gather(&g)?,
+            None => GatherSettings::default(),
+        };
+        root.finish(&["scene", "geometry", "materials", "light", "bake", "gather"])?;
+        Ok(SceneDesc {
+            path: path.to_owned(),
+            name,
+            mtl_emitters,
+            geometry,
+            materials,
+            lights,
+            surfelize,
+            bake,
+            gather,
+        })
     }
 }
 
@@ -321,6 +354,27 @@ fn bake(t: &TableReader<'_, '_>) -> Result<(SurfelizeParams, BakeParams), DescEr
     Ok((p, b))
 }
 
+fn gather(t: &TableReader<'_, '_>) -> Result<GatherSettings, DescError> {
+    let mut g = GatherSettings::default();
+    if let Some(v) = t.f32_in("max_solid_angle", 1e-6, 6.3)? {
+        g.params.max_solid_angle = v;
+    }
+    if let Some(v) = t.u64_in("resolution", 2, 256)? {
+        g.params.resolution = v as usize;
+    }
+    if let Some(v) = t.f32_in("near_field", 0.0, 6.3)? {
+        g.params.near_field = v;
+    }
+    if let Some(v) = t.u64_in("light_samples", 0, 1 << 16)? {
+        g.light_samples = v as u32;
+    }
+    if let Some(v) = t.u64_in("sky_samples", 0, 1 << 16)? {
+        g.sky_samples = v as u32;
+    }
+    t.finish(&["max_solid_angle", "resolution", "near_field", "light_samples", "sky_samples"])?;
+    Ok(g)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -395,6 +449,10 @@ surfel_radius = 0.01
 seed = 7
 light_samples = 32
 sky_samples = 0
+
+[gather]
+max_solid_angle = 0.01
+resolution = 24
 "#;
         let d = parse(src).unwrap();
         assert_eq!(d.name, "demo");
@@ -415,6 +473,7 @@ sky_samples = 0
         assert_eq!(d.surfelize.density, SurfelDensity::Radius(0.01));
         assert_eq!(d.surfelize.seed, 7);
         assert_eq!((d.bake.seed, d.bake.counts.light, d.bake.counts.sky), (7, 32, 0));
+        assert_eq!((d.gather.params.max_solid_angle, d.gather.params.resolution), (0.01, 24));
     }
 
     fn err(src: &str) -> DescError {
@@ -459,6 +518,8 @@ sky_samples = 0
             ),
             ("[materials.g]\nkind = \"glossy\"\nggx_roughness = 0\n", 5, "materials.g.ggx_roughness"),
             ("[materials.g]\nkind = \"dielectric\"\nior = nan\n", 5, "materials.g.ior"),
+            ("[gather]\nresolution = 1\n", 4, "gather.resolution"),
+            ("[gather]\nmax_solid_angel = 0.1\n", 4, "gather.max_solid_angel"),
         ];
         for (tail, line, key) in cases {
             let e = err(&format!("{MINIMAL}{tail}"));

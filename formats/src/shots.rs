@@ -63,6 +63,17 @@ impl ShotsDesc {
     pub fn get(&self, name: &str) -> Option<&ShotDesc> {
         self.shots.iter().find(|s| s.name == name)
     }
+
+    /// The shots named (in file order), or all of them when `names` is empty; an unknown
+    /// name is an error listing the shots there are.
+    pub fn select(&self, names: &[String]) -> Result<Vec<&ShotDesc>, DescError> {
+        if let Some(missing) = names.iter().find(|n| self.get(n).is_none()) {
+            let known: Vec<&str> = self.shots.iter().map(|s| s.name.as_str()).collect();
+            let message = format!("no shot named `{missing}` (shots: {})", known.join(", "));
+            return Err(DescError::file(&self.path, message));
+        }
+        Ok(self.shots.iter().filter(|s| names.is_empty() || names.contains(&s.name)).collect())
+    }
 }
 
 fn shot(t: &TableReader<'_, '_>) -> Result<ShotDesc, DescError> {

@@ -123,6 +123,11 @@ impl TreeArchive {
         }
     }
 
+    /// Refuses a tree whose surfels were not sampled from `scene`.
+    pub fn require_scene(&self, scene: &crate::scene_archive::SceneArchive) -> Result<(), ArchiveError> {
+        self.archive.require_input("scene", &scene.archive, "surfelize, bake-direct and build-tree")
+    }
+
     fn validate_structure(&self) -> Result<(), ArchiveError> {
         let a = &self.archive;
         let nn = self.info.nodes as usize;

@@ -13,7 +13,7 @@ use pbgi::scene::Scene;
 use pbgi::surfelize::SurfelColumns;
 use pbgi_formats::container::{ArchiveKind, InputRecord, Provenance};
 use pbgi_formats::direct_archive::{self, DirectInfo};
-use pbgi_formats::scene_archive::{self, BakeSettings, SceneContents, SceneInfo};
+use pbgi_formats::scene_archive::{self, BakeSettings, SceneContents, SceneInfo, StoredGatherSettings};
 use pbgi_formats::surfels_archive::{self, SurfelInfo};
 use pbgi_formats::tree_archive::{self, TreeInfo};
 use pbgi_formats::{Archive, Fingerprint, OpenOptions};
@@ -22,7 +22,7 @@ use xxhash_rust::xxh3::xxh3_64;
 
 /// (kind, version the hash was recorded at, xxh3-64 of the canonical bytes).
 const FROZEN: &[(ArchiveKind, u32, u64)] = &[
-    (ArchiveKind::Scene, 2, 0xe78bdc80b68ab1c9),
+    (ArchiveKind::Scene, 3, 0x8e9ff7082339c1a9),
     (ArchiveKind::Surfels, 1, 0xae6e4185ba799c17),
     (ArchiveKind::Direct, 1, 0x2cfdb1a05388404f),
     (ArchiveKind::Tree, 1, 0xa131702de5496aa8),
@@ -80,7 +80,14 @@ fn canonical_bytes(kind: ArchiveKind) -> Vec<u8> {
             let scene = Scene { mesh: scene.mesh.permuted(&built.order), ..scene };
             let nodes: Vec<[u8; 80]> = bytemuck::cast_slice(&built.nodes).to_vec();
             let settings = BakeSettings { light_samples: 16, sky_samples: 64, seed: 1 };
-            let contents = SceneContents { scene: &scene, bvh_nodes: &nodes, settings, info };
+            let gather = StoredGatherSettings {
+                max_solid_angle: 0.03,
+                resolution: 16,
+                near_field: 0.05,
+                light_samples: 4,
+                sky_samples: 16,
+            };
+            let contents = SceneContents { scene: &scene, bvh_nodes: &nodes, settings, gather, info };
             scene_archive::build(&contents, fp, "scene = \"x\"\n", &provenance(), "tripwire", "0").unwrap().to_bytes()
         }
         ArchiveKind::Surfels => {

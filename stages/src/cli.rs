@@ -20,6 +20,21 @@ pub struct CommonArgs {
     pub threads: Option<usize>,
 }
 
+/// Flags of the stages that read archives.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ReadArgs {
+    /// Skip the payload checksums of the inputs (faster on huge files; structure is
+    /// still validated).
+    #[arg(long)]
+    pub no_checksum: bool,
+}
+
+impl ReadArgs {
+    pub fn open_options(&self) -> pbgi_formats::OpenOptions {
+        pbgi_formats::OpenOptions { verify_checksum: !self.no_checksum }
+    }
+}
+
 /// Output policy of one stage run.
 pub struct Ui {
     pub stage: &'static str,

@@ -10,6 +10,9 @@ pub fn bin(name: &str) -> PathBuf {
         "pbgi-dump" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-dump")),
         "bake-direct" => PathBuf::from(env!("CARGO_BIN_EXE_bake-direct")),
         "build-tree" => PathBuf::from(env!("CARGO_BIN_EXE_build-tree")),
+        "gather" => PathBuf::from(env!("CARGO_BIN_EXE_gather")),
+        "pbgi-reference" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-reference")),
+        "pbgi-compare" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-compare")),
         other => panic!("unknown binary {other}"),
     }
 }

@@ -5,13 +5,13 @@ use clap::Parser;
 use pbgi::Rgb;
 use pbgi::bake::bake_direct;
 use pbgi::direct_light::LightSet;
+use pbgi_formats::container;
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::direct_archive::{self, DirectInfo};
 use pbgi_formats::fingerprint::Fingerprinter;
 use pbgi_formats::scene_archive::SceneArchive;
 use pbgi_formats::surfels_archive::SurfelsArchive;
-use pbgi_formats::{OpenOptions, container};
-use pbgi_stages::cli::{self, CommonArgs, Ui};
+use pbgi_stages::cli::{self, CommonArgs, ReadArgs, Ui};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -41,9 +41,8 @@ struct Args {
     /// Random seed (overrides [bake] seed).
     #[arg(long)]
     seed: Option<u64>,
-    /// Skip the payload checksums of the inputs (structure is still validated).
-    #[arg(long)]
-    no_checksum: bool,
+    #[command(flatten)]
+    read: ReadArgs,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -55,7 +54,7 @@ fn main() -> ExitCode {
 
 fn body(args: Args) -> anyhow::Result<()> {
     let ui = Ui::new(STAGE, &args.common)?;
-    let opts = OpenOptions { verify_checksum: !args.no_checksum };
+    let opts = args.read.open_options();
     let scene_path = args.scene.clone().unwrap_or_else(|| args.dir.join("scene.pbgi"));
     let surfels_path = args.surfels.clone().unwrap_or_else(|| args.dir.join("surfels.pbgi"));
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("direct.pbgi"));

@@ -3,13 +3,13 @@
 
 use clap::Parser;
 use pbgi::octree::{self, TreeParams};
+use pbgi_formats::container;
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::direct_archive::DirectArchive;
 use pbgi_formats::fingerprint::Fingerprinter;
 use pbgi_formats::surfels_archive::SurfelsArchive;
 use pbgi_formats::tree_archive::{self, TreeInfo};
-use pbgi_formats::{OpenOptions, container};
-use pbgi_stages::cli::{self, CommonArgs, Ui};
+use pbgi_stages::cli::{self, CommonArgs, ReadArgs, Ui};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -36,9 +36,8 @@ struct Args {
     /// Octree levels before long runs are split by index.
     #[arg(long, default_value_t = octree::MORTON_LEVELS, value_parser = clap::value_parser!(u32).range(1..=21))]
     max_depth: u32,
-    /// Skip the payload checksums of the inputs (structure is still validated).
-    #[arg(long)]
-    no_checksum: bool,
+    #[command(flatten)]
+    read: ReadArgs,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -50,7 +49,7 @@ fn main() -> ExitCode {
 
 fn body(args: Args) -> anyhow::Result<()> {
     let ui = Ui::new(STAGE, &args.common)?;
-    let opts = OpenOptions { verify_checksum: !args.no_checksum };
+    let opts = args.read.open_options();
     let surfels_path = args.surfels.clone().unwrap_or_else(|| args.dir.join("surfels.pbgi"));
     let direct_path = args.direct.clone().unwrap_or_else(|| args.dir.join("direct.pbgi"));
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("tree.pbgi"));
@@ -89,19 +88,24 @@ fn body(args: Args) -> anyhow::Result<()> {
         .fingerprint(direct.archive.fingerprint())
         .str(&text)
         .finish();
+    // The scene the surfels came from, so that gather can refuse a tree of another scene.
+    let scene_record = surfels.archive.provenance().input("scene").cloned();
     let provenance = Provenance {
-        inputs: vec![
-            InputRecord {
-                role: "surfels".into(),
-                path: surfels_path.display().to_string(),
-                fingerprint: surfels.archive.fingerprint().0,
-            },
-            InputRecord {
-                role: "direct".into(),
-                path: direct_path.display().to_string(),
-                fingerprint: direct.archive.fingerprint().0,
-            },
-        ],
+        inputs: scene_record
+            .into_iter()
+            .chain([
+                InputRecord {
+                    role: "surfels".into(),
+                    path: surfels_path.display().to_string(),
+                    fingerprint: surfels.archive.fingerprint().0,
+                },
+                InputRecord {
+                    role: "direct".into(),
+                    path: direct_path.display().to_string(),
+                    fingerprint: direct.archive.fingerprint().0,
+                },
+            ])
+            .collect(),
     };
     let bytes = tree_archive::write(&out, &tree, &info, fingerprint, &text, &provenance, STAGE)?;
     ui.summary(format!(

@@ -11,7 +11,7 @@ use pbgi_formats::inspect::{self, Summary};
 use pbgi_formats::surfels_archive::SurfelsArchive;
 use pbgi_formats::tree_archive::TreeArchive;
 use pbgi_formats::{OpenOptions, ply};
-use pbgi_stages::cli;
+use pbgi_stages::cli::{self, ReadArgs};
 use serde_json::{Value, json};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -46,9 +46,8 @@ struct Args {
     /// Deep validation: payload checksum, every float finite, per-kind invariants.
     #[arg(long)]
     check: bool,
-    /// Skip the payload checksum on open (faster on huge files; structure is still checked).
-    #[arg(long)]
-    no_checksum: bool,
+    #[command(flatten)]
+    read: ReadArgs,
 }
 
 fn main() -> ExitCode {
@@ -76,7 +75,7 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
 
 /// Dumps every file; returns how many failed.
 fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<usize> {
-    let opts = OpenOptions { verify_checksum: !args.no_checksum };
+    let opts = args.read.open_options();
     if let Some(ply_path) = &args.ply {
         write_ply(&args.files, ply_path, &opts)?;
     }

@@ -6,7 +6,7 @@ use clap::Parser;
 use pbgi::surfelize::{SurfelDensity, surfelize};
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::fingerprint::Fingerprinter;
-use pbgi_formats::scene_archive::{BakeSettings, SceneContents};
+use pbgi_formats::scene_archive::{BakeSettings, SceneContents, StoredGatherSettings};
 use pbgi_formats::surfels_archive::SurfelInfo;
 use pbgi_formats::{scene_archive, scene_load, surfels_archive};
 use pbgi_stages::cli::{self, CommonArgs, Ui};
@@ -101,6 +101,7 @@ fn body(args: Args) -> anyhow::Result<()> {
         scene: &scene,
         bvh_nodes: &bvh_nodes,
         settings: BakeSettings::from_params(&loaded.desc.bake),
+        gather: StoredGatherSettings::from_settings(&loaded.desc.gather),
         info: loaded.info.clone(),
     };
     let scene_bytes = scene_archive::write(

@@ -1,0 +1,549 @@
+//! Point-based gathering of indirect light at one receiver (Christensen 2008 §4).
+//!
+//! The tree is walked nearest first (a stack onto which each node's children go far to
+//! near, by the distance to their bounding spheres), so that what is near is mostly in
+//! the microbuffer before what it hides arrives. For each node, in order:
+//! 1. **Horizon**: a bounding sphere entirely below the receiver's tangent plane is
+//!    skipped with its subtree.
+//! 2. **Back faces**: with the cluster's normal cone (axis a, half-angle θc) and the
+//!    sphere's angular radius β seen from the receiver, every surfel below faces away
+//!    when the angle between a and the direction to the receiver exceeds π/2 + θc + β;
+//!    the subtree is then skipped.
+//! 3. **Clusters**: a node that subtends less than the maximal solid angle
+//!    σ (sphere: πr²/d²) and does not contain the receiver is splatted as one item:
+//!    projected area A(ω) and power P(ω) from its SH ([`crate::octree`]), radiance
+//!    P/A, solid angle A/d², a square in the microbuffer. Flat clusters (normal cone
+//!    within 5°) use the exact cosine law A·max(0, a·ω) and their mean radiance instead
+//!    of the SH, whose 3-band error is largest exactly where walls meet.
+//! 4. **Leaves** too large to be clusters splat their surfels one by one: back-facing
+//!    disks are culled; a disk of solid angle πr²|cosθ|/d² above the near-field
+//!    threshold (or closer than two radii) is rasterised exactly, ray–disk per texel;
+//!    the others are squares of their solid angle (Christensen's "mid field").
+//!
+//! The microbuffer ([`crate::microbuffer`]) then gives the irradiance E and the open
+//! fraction (ambient occlusion). Emission is not in the tree (emitters carry it apart),
+//! so direct light, which gather traces itself, is never counted twice.
+
+use crate::Rgb;
+use crate::microbuffer::{Integral, Layout, Microbuffer, SplatSurface};
+use crate::octree::TreeView;
+use glam::Vec3;
+use std::f32::consts::PI;
+
+/// Clusters whose normals all lie within 5° of their mean are treated as flat.
+const PLANAR_CONE_COS: f32 = 0.996_2;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GatherParams {
+    /// Maximal solid angle σ (steradians) under which a node is splatted as a cluster.
+    pub max_solid_angle: f32,
+    /// Microbuffer resolution R (R×R texels over the hemisphere).
+    pub resolution: usize,
+    /// Disks subtending more than this (steradians) are rasterised exactly.
+    pub near_field: f32,
+}
+
+impl Default for GatherParams {
+    fn default() -> Self {
+        // From the error/time sweep on the Cornell box (README): σ = 0.1 costs 2.5× less
+        // than 0.03 for +0.1 point of mean relative error; R = 16 beats 8 and 12.
+        GatherParams { max_solid_angle: 0.1, resolution: 16, near_field: 0.05 }
+    }
+}
+
+/// Work counters of one or many gathers.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GatherStats {
+    pub receivers: u64,
+    pub nodes_visited: u64,
+    pub max_nodes_visited: u64,
+    pub cluster_splats: u64,
+    pub disk_splats: u64,
+    pub exact_disks: u64,
+}
+
+impl GatherStats {
+    pub fn add(&mut self, o: &GatherStats) {
+        self.receivers += o.receivers;
+        self.nodes_visited += o.nodes_visited;
+        self.max_nodes_visited = self.max_nodes_visited.max(o.max_nodes_visited);
+        self.cluster_splats += o.cluster_splats;
+        self.disk_splats += o.disk_splats;
+        self.exact_disks += o.exact_disks;
+    }
+
+    pub fn splats(&self) -> u64 {
+        self.cluster_splats + self.disk_splats + self.exact_disks
+    }
+}
+
+/// Gathers the indirect light arriving at `position` with unit `normal` into `mb`
+/// (which must have `layout`'s resolution) and integrates it.
+/// What a visit of one node reads, in one cache line.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+struct NodeRecord {
+    center: Vec3,
+    radius: f32,
+    /// Unit mean normal (the cone's axis).
+    axis: Vec3,
+    cone_cos: f32,
+    /// Area-weighted mean radiance, used when the cluster is flat.
+    mean_radiance: Rgb,
+    area: f32,
+    /// Nodes in the subtree; 1 for a leaf.
+    size: u32,
+    first: u32,
+    count: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<NodeRecord>() == 64);
+
+/// One surfel as a splat reads it.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+struct SurfelRecord {
+    position: Vec3,
+    radius: f32,
+    normal: Vec3,
+    radiance: Rgb,
+}
+
+/// The tree arranged for gathering (built once per render): per node and per surfel the
+/// fields a visit reads, side by side, and the normalised cone axes.
+pub struct GatherTree<'a> {
+    view: TreeView<'a>,
+    nodes: Vec<NodeRecord>,
+    surfels: Vec<SurfelRecord>,
+}
+
+impl<'a> GatherTree<'a> {
+    pub fn new(view: &TreeView<'a>) -> Self {
+        use rayon::prelude::*;
+        let nodes = (0..view.node_count())
+            .into_par_iter()
+            .map(|i| {
+                let (pa, pp) = (view.sh_area[i][0], &view.sh_power[i]);
+                NodeRecord {
+                    center: view.center[i],
+                    radius: view.radius[i],
+                    axis: view.axis(i),
+                    cone_cos: view.cone_cos[i],
+                    mean_radiance: Rgb::new(pp[0], pp[9], pp[18]) / pa.max(f32::MIN_POSITIVE),
+                    area: view.area[i],
+                    size: view.size[i],
+                    first: view.range[i][0],
+                    count: view.range[i][1],
+                }
+            })
+            .collect();
+        let surfels = (0..view.position.len())
+            .into_par_iter()
+            .map(|s| SurfelRecord {
+                position: view.position[s],
+                radius: view.surfel_radius.get(s),
+                normal: view.normal[s],
+                radiance: view.radiance[s],
+            })
+            .collect();
+        GatherTree { view: *view, nodes, surfels }
+    }
+
+    pub fn view(&self) -> &TreeView<'a> {
+        &self.view
+    }
+}
+
+pub fn gather(
+    tree: &GatherTree<'_>,
+    layout: &Layout,
+    mb: &mut Microbuffer,
+    position: Vec3,
+    normal: Vec3,
+    params: &GatherParams,
+    stats: &mut GatherStats,
+) -> Integral {
+    mb.reset(position, normal);
+    let nodes = &tree.nodes;
+    if nodes.is_empty() {
+        stats.receivers += 1;
+        return mb.integrate(layout);
+    }
+    let sigma_over_pi = params.max_solid_angle / PI;
+    let mut visited = 0u64;
+    // Nearest first: a stack where each node's children go on far to near.
+    let mut stack = std::mem::take(&mut mb.stack);
+    stack.clear();
+    stack.push(0u32);
+    let mut children: [(f32, u32); 8] = [(0.0, 0); 8];
+    while let Some(node) = stack.pop() {
+        let i = node as usize;
+        let n_i = &nodes[i];
+        visited += 1;
+        let v = n_i.center - position;
+        let r = n_i.radius;
+        if v.dot(normal) < -r {
+            continue;
+        }
+        let d2 = v.length_squared();
+        if d2 > r * r {
+            if r * r < sigma_over_pi * d2 {
+                // (A back-facing cluster is dropped by its own splat.)
+                splat_cluster(tree, layout, mb, i, v, d2, stats);
+                continue;
+            }
+            if back_facing(n_i, v, d2) {
+                continue;
+            }
+        }
+        if n_i.size == 1 {
+            for s in n_i.first as usize..(n_i.first + n_i.count) as usize {
+                splat_surfel(&tree.surfels[s], layout, mb, position, params, stats);
+            }
+            continue;
+        }
+        // Children far to near by squared centre distance (insertion sort of ≤ 8).
+        let end = i + n_i.size as usize;
+        let mut c = i + 1;
+        let mut n = 0;
+        while c < end && n < children.len() {
+            let key = (nodes[c].center - position).length_squared();
+            let mut k = n;
+            while k > 0 && children[k - 1].0 < key {
+                children[k] = children[k - 1];
+                k -= 1;
+            }
+            children[k] = (key, c as u32);
+            n += 1;
+            c += nodes[c].size.max(1) as usize;
+        }
+        stack.extend(children[..n].iter().map(|c| c.1));
+    }
+    mb.stack = stack;
+    stats.receivers += 1;
+    stats.nodes_visited += visited;
+    stats.max_nodes_visited = stats.max_nodes_visited.max(visited);
+    mb.integrate(layout)
+}
+
+/// Whether every surfel below the node faces away from the receiver: the angle between
+/// the cone's axis and the direction to the receiver (−v) exceeds π/2 + θc + β, β the
+/// sphere's angular radius.
+#[inline]
+fn back_facing(n: &NodeRecord, v: Vec3, d2: f32) -> bool {
+    let cos_c = n.cone_cos;
+    if cos_c <= 0.0 {
+        return false;
+    }
+    let dot = -n.axis.dot(v);
+    if dot >= 0.0 {
+        return false;
+    }
+    let sin_beta2 = n.radius * n.radius / d2;
+    let (sin_c, cos_beta, sin_beta) =
+        ((1.0 - cos_c * cos_c).max(0.0).sqrt(), (1.0 - sin_beta2).max(0.0).sqrt(), sin_beta2.sqrt());
+    // cos(θc + β) > 0 is needed for the sum to stay below π/2.
+    if cos_c * cos_beta - sin_c * sin_beta <= 0.0 {
+        return false;
+    }
+    let sin_sum = sin_c * cos_beta + cos_c * sin_beta;
+    dot * dot > sin_sum * sin_sum * d2
+}
+
+#[inline]
+fn splat_cluster(
+    tree: &GatherTree<'_>,
+    layout: &Layout,
+    mb: &mut Microbuffer,
+    i: usize,
+    v: Vec3,
+    d2: f32,
+    stats: &mut GatherStats,
+) {
+    let n = &tree.nodes[i];
+    let inv_d = 1.0 / d2.sqrt();
+    let local = mb.to_local(v) * inv_d;
+    if local.z <= 0.0 {
+        return;
+    }
+    let toward_receiver = -v * inv_d;
+    let c = n.axis.dot(toward_receiver);
+    let (area, radiance) = if n.cone_cos >= PLANAR_CONE_COS {
+        // A flat cluster: the cosine law is exact, where 3-band SH would add up to
+        // 0.094·A at grazing (a wall seen along its length from a corner) and lose
+        // 0.04·A at 58°. Its radiance is the area-weighted mean.
+        if c <= 0.0 {
+            return;
+        }
+        (n.area * c, n.mean_radiance)
+    } else {
+        let (area, power) = tree.view.projected_area_power(i, toward_receiver);
+        if area <= 0.0 {
+            return;
+        }
+        (area, power / area)
+    };
+    let omega = area * inv_d * inv_d;
+    let d = d2 * inv_d;
+    // How far the cluster's neighbours may lie off its plane: its spread of normals.
+    let spread = (1.0 - n.cone_cos * n.cone_cos).max(0.0).sqrt();
+    let surface = SplatSurface { point: local * d, normal: mb.to_local(n.axis), tolerance: n.radius * (spread + 0.1) };
+    mb.splat_square(layout, local, d, omega, radiance, &surface);
+    stats.cluster_splats += 1;
+}
+
+#[inline]
+fn splat_surfel(
+    s: &SurfelRecord,
+    layout: &Layout,
+    mb: &mut Microbuffer,
+    receiver: Vec3,
+    params: &GatherParams,
+    stats: &mut GatherStats,
+) {
+    let v = s.position - receiver;
+    // One-sided disks: the receiver must be in front.
+    let facing = -s.normal.dot(v);
+    if facing <= 0.0 {
+        return;
+    }
+    let r = s.radius;
+    let d2 = v.length_squared();
+    let inv_d = 1.0 / d2.sqrt();
+    let cos = facing * inv_d;
+    let solid_angle = PI * r * r * cos / d2;
+    // Exact rasterisation is for disks spanning several texels (near field).
+    if (solid_angle > params.near_field || d2 < 4.0 * r * r) && solid_angle > 4.0 * layout.texel_solid_angle {
+        mb.splat_disk_exact(layout, s.position, s.normal, r, s.radiance);
+        stats.exact_disks += 1;
+        return;
+    }
+    let local = mb.to_local(v) * inv_d;
+    if local.z <= 0.0 {
+        return;
+    }
+    let d = d2 * inv_d;
+    let surface = SplatSurface { point: local * d, normal: mb.to_local(s.normal), tolerance: 0.5 * r };
+    mb.splat_square(layout, local, d, solid_angle, s.radiance, &surface);
+    stats.disk_splats += 1;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::octree::{self, TreeParams};
+    use crate::progress::Silent;
+    use crate::surfelize::SurfelColumns;
+    use glam::Vec2;
+
+    /// A surfel cloud on a disk or square (jittered grid, equal-area disks), facing `n`.
+    #[allow(clippy::too_many_arguments)]
+    fn plane_cloud(
+        centre: Vec3,
+        u: Vec3,
+        v: Vec3,
+        extent: f32,
+        spacing: f32,
+        round: bool,
+        radiance: Rgb,
+        cloud: &mut (SurfelColumns, Vec<Rgb>),
+    ) {
+        let n = u.cross(v).normalize();
+        let steps = (2.0 * extent / spacing).round() as i32;
+        let radius = spacing / PI.sqrt();
+        let mut rng = crate::rng::Pcg32::new(7, 7);
+        for j in 0..steps {
+            for i in 0..steps {
+                let a = -extent + (i as f32 + 0.25 + 0.5 * rng.next_f32()) * spacing;
+                let b = -extent + (j as f32 + 0.25 + 0.5 * rng.next_f32()) * spacing;
+                if round && Vec2::new(a, b).length() > extent {
+                    continue;
+                }
+                let s = &mut cloud.0;
+                s.position.push(centre + a * u + b * v);
+                s.normal.push(n);
+                s.radius.push(radius);
+                s.material.push(0);
+                s.reflectance.push(Rgb::splat(0.5));
+                s.triangle.push(0);
+                cloud.1.push(radiance);
+            }
+        }
+    }
+
+    fn receiver_irradiance(
+        cloud: &(SurfelColumns, Vec<Rgb>),
+        p: Vec3,
+        n: Vec3,
+        params: &GatherParams,
+    ) -> (Integral, GatherStats) {
+        let tree = octree::build(cloud.0.view(), &cloud.1, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let layout = Layout::new(params.resolution);
+        let mut mb = Microbuffer::new(params.resolution);
+        let mut stats = GatherStats::default();
+        let i = gather(&GatherTree::new(&view), &layout, &mut mb, p, n, params, &mut stats);
+        (i, stats)
+    }
+
+    #[test]
+    fn receiver_in_front_of_a_large_emitting_disk() {
+        // A disk of radius 1 with radiance L at height h: E = πL·a²/(a² + h²).
+        let mut cloud = (SurfelColumns::default(), Vec::new());
+        let h = 0.6f32;
+        plane_cloud(Vec3::new(0.0, 0.0, h), Vec3::X, -Vec3::Y, 1.0, 0.01, true, Rgb::splat(2.0), &mut cloud);
+        let params = GatherParams { resolution: 32, ..Default::default() };
+        let (i, stats) = receiver_irradiance(&cloud, Vec3::ZERO, Vec3::Z, &params);
+        let exact = PI * 2.0 / (1.0 + h * h);
+        assert!((i.irradiance.x - exact).abs() < 0.02 * exact, "{} vs {exact}", i.irradiance.x);
+        assert!(stats.cluster_splats > 0, "the far part is clustered");
+        // Open fraction: the disk covers a²/(a² + h²) of the cosine-weighted hemisphere.
+        assert!((i.ambient - (1.0 - 1.0 / (1.0 + h * h))).abs() < 0.02, "{}", i.ambient);
+    }
+
+    #[test]
+    fn floor_under_a_uniform_ceiling() {
+        // A 20 x 20 ceiling with radiance L at height 1 over the receiver: E = πL·F with
+        // F the parallel-square form factor (0.9373 for half-width 10 at height 1).
+        let mut cloud = (SurfelColumns::default(), Vec::new());
+        plane_cloud(Vec3::new(0.0, 1.0, 0.0), Vec3::X, Vec3::Z, 10.0, 0.05, false, Rgb::ONE, &mut cloud);
+        let params = GatherParams { resolution: 32, ..Default::default() };
+        let (i, _) = receiver_irradiance(&cloud, Vec3::ZERO, Vec3::Y, &params);
+        let x = 10.0f64;
+        let corner = x / (1.0 + x * x).sqrt() * (x / (1.0 + x * x).sqrt()).atan();
+        let exact = (4.0 * corner) as f32;
+        // Clusters seen at grazing carry the 3-band SH error (see `sh`): about 2 % here,
+        // where the ceiling reaches within 6° of the horizon.
+        assert!((i.irradiance.x - exact).abs() < 0.03 * exact, "{} vs {exact}", i.irradiance.x);
+    }
+
+    #[test]
+    fn ambient_occlusion_at_the_bottom_of_a_hemispherical_cavity() {
+        // A bowl of radius 1 (the lower hemisphere, normals inward) with the receiver at
+        // its lowest point: the opening, a disk of radius 1 at distance 1, is the open
+        // cosine-weighted fraction: a²/(a² + h²) = 1/2.
+        let mut s = SurfelColumns::default();
+        let mut l = Vec::new();
+        let n = 40_000;
+        let golden = PI * (3.0 - 5f32.sqrt());
+        let radius = (2.0 * PI / n as f32 / PI).sqrt();
+        for k in 0..n {
+            let z = -(k as f32 + 0.5) / n as f32;
+            let rr = (1.0 - z * z).sqrt();
+            let p = Vec3::new(rr * (golden * k as f32).cos(), rr * (golden * k as f32).sin(), z);
+            s.position.push(p + Vec3::Z);
+            s.normal.push(-p);
+            s.radius.push(radius);
+            s.material.push(0);
+            s.reflectance.push(Rgb::ONE);
+            s.triangle.push(0);
+            l.push(Rgb::ZERO);
+        }
+        let params = GatherParams { resolution: 32, ..Default::default() };
+        let (i, _) = receiver_irradiance(&(s, l), Vec3::new(0.0, 0.0, 0.0), Vec3::Z, &params);
+        assert!((i.ambient - 0.5).abs() < 0.03, "open fraction {}", i.ambient);
+    }
+
+    #[test]
+    fn error_falls_as_sigma_shrinks_and_resolution_grows() {
+        // A curved emitter (a spherical cap of radiance 1, not flat, so clusters need
+        // their SH) half hidden behind a black square occluder, seen by a tilted
+        // receiver. Reference: the emitter's surfels summed one by one (a·cosθ_s·cosθ_r/d²),
+        // each kept when the ray to its centre misses the occluder: what gather converges to.
+        let mut s = SurfelColumns::default();
+        let mut l = Vec::new();
+        let (centre, radius, spacing) = (Vec3::new(0.0, 0.0, 2.0), 1.0f32, 0.012f32);
+        // A cap of height 1.2 R has area 2πR·1.2R; one surfel of area spacing² each.
+        let count = (2.0 * PI * radius * radius * 1.2 / (spacing * spacing)) as usize;
+        let golden = PI * (3.0 - 5f32.sqrt());
+        for k in 0..count {
+            // Cap of the sphere facing the receiver (normals inward, toward it): z below 0.4 of the radius.
+            let z = -1.0 + 1.2 * (k as f32 + 0.5) / count as f32;
+            let rr = (1.0 - z * z).sqrt();
+            let dir = Vec3::new(rr * (golden * k as f32).cos(), rr * (golden * k as f32).sin(), z);
+            s.position.push(centre + radius * dir);
+            s.normal.push(dir);
+            s.radius.push(spacing / PI.sqrt());
+            s.material.push(0);
+            s.reflectance.push(Rgb::ONE);
+            s.triangle.push(0);
+            l.push(Rgb::ONE);
+        }
+        let emitter = s.len();
+        let mut cloud = (s, l);
+        // The occluder: z = 0.8, x in [0, 0.6], y in [-0.6, 0.6], facing the receiver.
+        plane_cloud(Vec3::new(0.3, 0.0, 0.8), Vec3::X, -Vec3::Y, 0.3, 0.01, false, Rgb::ZERO, &mut cloud);
+        // Receivers across the floor, tilted this way and that: the mean error over them
+        // is what falls (one receiver's error can cancel by chance at some setting).
+        let receivers: Vec<(Vec3, Vec3)> = (0..8)
+            .map(|k| {
+                let a = k as f32 * 0.785;
+                let p = Vec3::new(0.4 * a.cos(), 0.4 * a.sin(), 0.0);
+                (p, Vec3::new(0.3 * (2.0 * a).sin(), 0.3 * (3.0 * a).cos(), 1.0).normalize())
+            })
+            .collect();
+        let hidden = |p: Vec3, q: Vec3| {
+            let t = (0.8 - p.z) / (q.z - p.z);
+            let h = p + (q - p) * t;
+            t < 1.0 && (0.0..=0.6).contains(&h.x) && h.y.abs() <= 0.3
+        };
+        let exact: Vec<f32> = receivers
+            .iter()
+            .map(|&(p, n)| {
+                (0..emitter)
+                    .map(|i| {
+                        let (q, ns) = (cloud.0.position[i], cloud.0.normal[i]);
+                        let v = q - p;
+                        let d2 = v.length_squared();
+                        let (cr, cs) = (n.dot(v) / d2.sqrt(), -ns.dot(v) / d2.sqrt());
+                        if cr <= 0.0 || cs <= 0.0 || hidden(p, q) {
+                            0.0
+                        } else {
+                            PI * cloud.0.radius[i].powi(2) * cr * cs / d2
+                        }
+                    })
+                    .sum()
+            })
+            .collect();
+        let tree = octree::build(cloud.0.view(), &cloud.1, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let gather_tree = GatherTree::new(&view);
+        let error = |sigma: f32, res: usize| {
+            let params = GatherParams { max_solid_angle: sigma, resolution: res, near_field: 0.05 };
+            let (layout, mut mb) = (Layout::new(res), Microbuffer::new(res));
+            let total: f32 = receivers
+                .iter()
+                .zip(&exact)
+                .map(|(&(p, n), &e)| {
+                    let got = gather(&gather_tree, &layout, &mut mb, p, n, &params, &mut GatherStats::default());
+                    (got.irradiance.x - e).abs() / e
+                })
+                .sum();
+            total / receivers.len() as f32
+        };
+        let by_sigma: Vec<f32> = [0.4f32, 0.1, 0.05, 0.025].iter().map(|&s| error(s, 64)).collect();
+        let by_res: Vec<f32> = [4usize, 8, 16, 64].iter().map(|&r| error(0.025, r)).collect();
+        for w in by_sigma.windows(2) {
+            assert!(w[1] < w[0], "error by max solid angle {by_sigma:?}");
+        }
+        for w in by_res.windows(2) {
+            assert!(w[1] < w[0], "error by resolution {by_res:?}");
+        }
+        assert!(by_sigma[3] < 0.015 && by_res[3] < 0.015, "{by_sigma:?} {by_res:?}");
+    }
+
+    #[test]
+    fn back_facing_and_below_horizon_light_is_culled() {
+        // The same disk facing away from the receiver, or below its horizon, adds nothing.
+        let mut away = (SurfelColumns::default(), Vec::new());
+        plane_cloud(Vec3::new(0.0, 0.0, 0.6), Vec3::X, Vec3::Y, 1.0, 0.02, true, Rgb::ONE, &mut away);
+        let (i, _) = receiver_irradiance(&away, Vec3::ZERO, Vec3::Z, &GatherParams::default());
+        assert_eq!(i.irradiance, Rgb::ZERO);
+        assert_eq!(i.ambient, 1.0);
+        let mut below = (SurfelColumns::default(), Vec::new());
+        plane_cloud(Vec3::new(0.0, 0.0, -0.6), Vec3::X, -Vec3::Y, 1.0, 0.02, true, Rgb::ONE, &mut below);
+        let (i, stats) = receiver_irradiance(&below, Vec3::ZERO, Vec3::Z, &GatherParams::default());
+        assert_eq!(i.irradiance, Rgb::ZERO);
+        assert!(stats.nodes_visited < 50, "the tree is culled near its root: {}", stats.nodes_visited);
+    }
+}

@@ -1,0 +1,558 @@
+//! The microbuffer: a small depth-tested image of everything one receiver sees over its
+//! hemisphere (Christensen 2008 §4; Ritschel et al. 2009, "Micro-Rendering").
+//!
+//! **Parameterisation.** One R×R map of the hemisphere above the receiver by the
+//! concentric square→disk map (Shirley and Chiu 1997) followed by the Lambert azimuthal
+//! equal-area projection disk→hemisphere (z = 1 − r², |xy| = r√(2 − r²)), the hemisphere
+//! half of Clarberg's equal-area map (2008, "Fast Equal-Area Mapping of the
+//! (Hemi)Sphere using SIMD"). Both steps preserve area, so every texel subtends exactly
+//! 2π/R² steradians: no face seams (unlike a cube map), no texels below the horizon, and
+//! exact per-texel solid angles. Each texel also has its exact cosine weight
+//! w_t = ∫_t cosθ dω: with o = 2u − 1 the map gives cosθ = 1 − max(|o_x|, |o_y|)², a
+//! piecewise polynomial integrated in closed form, so irradiance is E = Σ L_t w_t and
+//! Σ w_t = π exactly.
+//!
+//! **Splats.** A splat's exact footprint (a square of its solid angle, or a disk's true
+//! outline) carries its energy; an enlarged footprint decides what it hides. The splats
+//! of one surface partition its solid angle, so their exact footprints add up to its
+//! energy; but splats larger than a texel never tile the map (blue-noise positions, the
+//! map's distortion, squares for disks), and through the gaps whatever lies behind would
+//! show (a box beside a receiver let 70 % more light through in the tests). So their part
+//! beyond one texel is enlarged 1.5× (squares) and near disks 1.25× in radius; splats
+//! within a texel add up as fractions and need none (enlarging those hid a tenth of the
+//! Cornell box's indirect light behind the silhouettes of every texel).
+//!
+//! Per texel: the nearest surface's radiance sum S and exact coverage c, its enlarged
+//! coverage o, and the energy E_b and coverage c_b of what lies behind it. A splat of
+//! exact coverage a and enlarged coverage a′:
+//! - on the nearest surface: S ← S + aL, c ← c + a, o ← o + a′;
+//! - in front of it: (E_b, c_b) ← (S, c) + (1 − min(o, 1))·(E_b, c_b), then it is the
+//!   nearest surface (S = aL, c = a, o = a′);
+//! - behind it: E_b ← E_b + aL, c_b ← c_b + a.
+//!
+//! The texel's energy is S + (1 − min(o, 1))·E_b and its covered share c + (1 − min(o, 1))·c_b
+//! (the energy of a world of radiance 1, so the open fraction and irradiance agree).
+//! Splats belong to the nearest surface when their normals agree (cos > 0.5) and the
+//! splat lies on its plane within both splats' tolerances (a cluster's thickness), or
+//! within the sagitta a smooth surface bending between the two normals would have: a
+//! plane, not a depth band, because a wall seen edge-on spans any depth within a texel.
+//! Far items are squares around their direction, with fractional coverage at their
+//! edges; near disks are rasterised exactly, by ray–disk tests through four subsample
+//! directions per texel in their cone, antialiased by the hits' distance to the rim.
+//!
+//! Measured (Cornell box, 256², R = 16, σ = 0.1, against a 2048-spp path-traced
+//! reference whose own noise is 1.6 %): beauty 2.5 % mean relative error, indirect 3 %,
+//! indirect mean ratio 0.98.
+
+use crate::Rgb;
+use crate::sampling::{orthonormal_basis, square_to_disk};
+use glam::{Vec2, Vec3};
+use std::f32::consts::{FRAC_PI_4, PI};
+
+/// Unit square `u` → unit direction on the +z hemisphere (equal area).
+#[inline]
+pub fn square_to_hemisphere(u: Vec2) -> Vec3 {
+    let d = square_to_disk(u);
+    let r2 = d.length_squared().min(1.0);
+    let s = (2.0 - r2).max(0.0).sqrt();
+    Vec3::new(d.x * s, d.y * s, 1.0 - r2)
+}
+
+/// atan(x) for |x| ≤ 1 by a minimax polynomial (max error 1e-5 rad), the hot path's
+/// only transcendental.
+#[inline]
+fn atan_unit(x: f32) -> f32 {
+    let x2 = x * x;
+    x * (0.999_866 + x2 * (-0.330_299_5 + x2 * (0.180_141 + x2 * (-0.085_133 + x2 * 0.020_835_1))))
+}
+
+/// Inverse of [`square_to_hemisphere`] for a unit `d` with `d.z ≥ 0`.
+#[inline]
+pub fn hemisphere_to_square(d: Vec3) -> Vec2 {
+    let r = (1.0 - d.z.clamp(0.0, 1.0)).sqrt();
+    let (x, y) = (d.x, d.y);
+    if x == 0.0 && y == 0.0 {
+        return Vec2::splat(0.5);
+    }
+    // Concentric map inverse: the disk point at radius r and angle φ = atan2(y, x).
+    let (a, b) = if x.abs() >= y.abs() {
+        // Sectors around φ = 0 and φ = π: a = ±r, b = a·(4/π)·θ with θ = atan(y/x).
+        let a = r.copysign(x);
+        (a, a * atan_unit(y / x) / FRAC_PI_4)
+    } else {
+        // Sectors around φ = ±π/2: b = ±r, a = b·(4/π)·(π/2 − θ') with θ' measured from y.
+        let b = r.copysign(y);
+        (b * atan_unit(x / y) / FRAC_PI_4, b)
+    };
+    Vec2::new(0.5 * (a + 1.0), 0.5 * (b + 1.0))
+}
+
+/// ∫_{a0}^{a1} ∫_{b0}^{b1} max(a, b)² db da for 0 ≤ a0 ≤ a1, 0 ≤ b0 ≤ b1.
+fn integral_max_sq(a0: f64, a1: f64, b0: f64, b1: f64) -> f64 {
+    let cube = |x: f64| x * x * x;
+    let mut total = 0.0;
+    // a ≤ b0: max is b over the whole b range.
+    let (lo, hi) = (a0, a1.min(b0));
+    if hi > lo {
+        total += (hi - lo) * (cube(b1) - cube(b0)) / 3.0;
+    }
+    // a ≥ b1: max is a.
+    let (lo, hi) = (a0.max(b1), a1);
+    if hi > lo {
+        total += (b1 - b0) * (cube(hi) - cube(lo)) / 3.0;
+    }
+    // b0 < a < b1: a²(a − b0) + (b1³ − a³)/3 = (2/3)a³ − b0·a² + b1³/3.
+    let (lo, hi) = (a0.max(b0), a1.min(b1));
+    if hi > lo {
+        let f = |a: f64| a.powi(4) / 6.0 - b0 * cube(a) / 3.0 + cube(b1) * a / 3.0;
+        total += f(hi) - f(lo);
+    }
+    total
+}
+
+/// Mean of cosθ = 1 − max(|a|, |b|)² over the o-space rectangle [a0, a1]×[b0, b1].
+fn mean_cosine(a0: f64, a1: f64, b0: f64, b1: f64) -> f64 {
+    // Split at the axes so that each piece lies in one quadrant, then fold to the first.
+    let split = |lo: f64, hi: f64| -> Vec<(f64, f64)> {
+        if lo < 0.0 && hi > 0.0 {
+            vec![(0.0, -lo), (0.0, hi)]
+        } else if hi <= 0.0 {
+            vec![(-hi, -lo)]
+        } else {
+            vec![(lo, hi)]
+        }
+    };
+    let mut sum = 0.0;
+    for (x0, x1) in split(a0, a1) {
+        for (y0, y1) in split(b0, b1) {
+            sum += integral_max_sq(x0, x1, y0, y1);
+        }
+    }
+    1.0 - sum / ((a1 - a0) * (b1 - b0))
+}
+
+/// Side of a square splat's occluding footprint over the side of its exact one.
+pub const SQUARE_INFLATION: f32 = 1.5;
+/// Radius of an exact disk's occluding footprint over the disk's own radius.
+pub const DISK_INFLATION: f32 = 1.25;
+
+/// Sub-texel positions of the exact disk rasteriser (a 2×2 stratified pattern).
+const SUBSAMPLES: [(f32, f32); 4] = [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)];
+
+/// Per-resolution constants: texel directions and cosine weights.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    pub res: usize,
+    /// Unit direction of each texel centre (local frame, z up), row-major.
+    pub direction: Vec<Vec3>,
+    /// Directions of each texel's four subsamples, for exact disks.
+    pub sub_direction: Vec<[Vec3; 4]>,
+    /// ∫ cosθ dω over each texel; they sum to π.
+    pub cos_weight: Vec<f32>,
+    /// Solid angle of every texel, 2π/R².
+    pub texel_solid_angle: f32,
+    /// Angular width of a texel, √(2π/R²).
+    pub texel_angle: f32,
+}
+
+impl Layout {
+    pub fn new(res: usize) -> Self {
+        assert!((1..=1024).contains(&res), "microbuffer resolution {res} out of range");
+        let texel_solid_angle = 2.0 * PI / (res * res) as f32;
+        let mut direction = Vec::with_capacity(res * res);
+        let mut sub_direction = Vec::with_capacity(res * res);
+        let mut cos_weight = Vec::with_capacity(res * res);
+        let r = res as f64;
+        for j in 0..res {
+            for i in 0..res {
+                let at = |x: f32, y: f32| {
+                    square_to_hemisphere(Vec2::new((i as f32 + x) / res as f32, (j as f32 + y) / res as f32))
+                };
+                direction.push(at(0.5, 0.5));
+                sub_direction.push(SUBSAMPLES.map(|(x, y)| at(x, y)));
+                // Equal area: ∫_t cosθ dω = (2π/R²)·(mean of cosθ over the texel).
+                let o = |k: usize| 2.0 * k as f64 / r - 1.0;
+                let mean = mean_cosine(o(i), o(i + 1), o(j), o(j + 1));
+                cos_weight.push((2.0 * std::f64::consts::PI / (r * r) * mean) as f32);
+            }
+        }
+        Layout { res, direction, sub_direction, cos_weight, texel_solid_angle, texel_angle: texel_solid_angle.sqrt() }
+    }
+}
+
+/// One receiver's buffer.
+#[derive(Clone, Debug)]
+pub struct Microbuffer {
+    pub res: usize,
+    /// Depth of each texel's nearest surface.
+    pub depth: Vec<f32>,
+    /// That surface's radiance summed with the splats' exact coverages (S).
+    pub radiance: Vec<Rgb>,
+    /// The sum of those exact coverages (c; over 1 where splats overlap).
+    pub coverage: Vec<f32>,
+    /// The sum of the enlarged coverages (o), capped at 1 when used.
+    pub occlusion: Vec<f32>,
+    /// Light from farther surfaces that the nearest one left open, as energy.
+    pub behind: Vec<Rgb>,
+    /// The coverage of those farther surfaces, summed like their light (for occlusion).
+    pub behind_cover: Vec<f32>,
+    /// The nearest surface of each texel (its first splat's).
+    front: Vec<SplatSurface>,
+    /// Receiver frame: tangent, bitangent, normal.
+    frame: [Vec3; 3],
+    /// Traversal stack, kept here so that gathers reuse its allocation.
+    pub stack: Vec<u32>,
+    origin: Vec3,
+}
+
+/// The surface a splat lies on, in the receiver's frame: a point of it (the splat's
+/// centre), its unit normal, and how far a neighbouring splat of the same surface may be
+/// off its plane (curvature, a cluster's spread).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SplatSurface {
+    pub point: Vec3,
+    pub normal: Vec3,
+    pub tolerance: f32,
+}
+
+/// What a finished buffer integrates to.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Integral {
+    /// Σ L_t w_t: irradiance from everything splatted.
+    pub irradiance: Rgb,
+    /// Cosine-weighted fraction of the hemisphere left open (1: nothing in view).
+    pub ambient: f32,
+}
+
+impl Microbuffer {
+    pub fn new(res: usize) -> Self {
+        let n = res * res;
+        Microbuffer {
+            res,
+            depth: vec![f32::INFINITY; n],
+            radiance: vec![Rgb::ZERO; n],
+            coverage: vec![0.0; n],
+            occlusion: vec![0.0; n],
+            behind: vec![Rgb::ZERO; n],
+            behind_cover: vec![0.0; n],
+            front: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
+            frame: [Vec3::X, Vec3::Y, Vec3::Z],
+            stack: Vec::new(),
+            origin: Vec3::ZERO,
+        }
+    }
+
+    /// Clears the buffer for a receiver at `origin` with unit normal `normal`.
+    pub fn reset(&mut self, origin: Vec3, normal: Vec3) {
+        self.depth.fill(f32::INFINITY);
+        self.radiance.fill(Rgb::ZERO);
+        self.coverage.fill(0.0);
+        self.occlusion.fill(0.0);
+        self.behind.fill(Rgb::ZERO);
+        self.behind_cover.fill(0.0);
+        let (t, b) = orthonormal_basis(normal);
+        self.frame = [t, b, normal];
+        self.origin = origin;
+    }
+
+    pub fn origin(&self) -> Vec3 {
+        self.origin
+    }
+
+    pub fn normal(&self) -> Vec3 {
+        self.frame[2]
+    }
+
+    /// World vector → receiver frame.
+    #[inline]
+    pub fn to_local(&self, v: Vec3) -> Vec3 {
+        Vec3::new(v.dot(self.frame[0]), v.dot(self.frame[1]), v.dot(self.frame[2]))
+    }
+
+    /// Texel `t`'s energy: the nearest surface's splats with their exact coverages, and
+    /// what lies behind through the share its enlarged coverage leaves open.
+    #[inline]
+    pub fn texel_energy(&self, t: usize) -> Rgb {
+        self.radiance[t] + (1.0 - self.occlusion[t].min(1.0)) * self.behind[t]
+    }
+
+    /// Texel `t`'s covered share, counted as its energy would be were every surface of
+    /// radiance 1 (so that occlusion is the irradiance of a white world, as it must be).
+    #[inline]
+    pub fn texel_cover(&self, t: usize) -> f32 {
+        self.coverage[t] + (1.0 - self.occlusion[t].min(1.0)) * self.behind_cover[t]
+    }
+
+    /// Adds a splat covering texel `t` by `a` (exact footprint) and `o` (enlarged one), at
+    /// distance `z` on surface `surface`.
+    #[inline]
+    fn write(&mut self, t: usize, a: f32, o: f32, l: Rgb, z: f32, surface: &SplatSurface) {
+        if o <= 0.0 {
+            return;
+        }
+        let zt = self.depth[t];
+        if self.occlusion[t] == 0.0 {
+            self.depth[t] = z;
+            self.radiance[t] = a * l;
+            self.coverage[t] = a;
+            self.occlusion[t] = o;
+            self.front[t] = *surface;
+            return;
+        }
+        // Same surface: facing alike, and on the front's plane within both tolerances or
+        // within the sagitta |offset|·|n_f − n|/2 of a smooth surface bending from one
+        // normal to the other (a concave bowl seen at grazing). A plane, not a depth band:
+        // a wall seen edge-on spans any depth within a texel, while a parallel occluder
+        // just in front of it is off its plane.
+        let f = &self.front[t];
+        let offset = surface.point - f.point;
+        let bend = (f.normal - surface.normal).length_squared() * offset.length_squared();
+        let off_plane = f.normal.dot(offset).abs() - (f.tolerance + surface.tolerance);
+        let same = f.normal.dot(surface.normal) > 0.5 && (off_plane <= 0.0 || 4.0 * off_plane * off_plane <= bend);
+        if same {
+            self.radiance[t] += a * l;
+            self.coverage[t] += a;
+            self.occlusion[t] += o;
+            self.depth[t] = zt.min(z);
+        } else if z < zt {
+            // A nearer surface: the old one, with what it left open of the rest, is now
+            // the light from behind.
+            self.behind[t] = self.texel_energy(t);
+            self.behind_cover[t] = self.texel_cover(t);
+            self.depth[t] = z;
+            self.radiance[t] = a * l;
+            self.coverage[t] = a;
+            self.occlusion[t] = o;
+            self.front[t] = *surface;
+        } else {
+            // Behind the nearest surface: seen through what it leaves open, in the end.
+            // Exact coverages, so that a surface behind adds up to its energy.
+            self.behind[t] += a * l;
+            self.behind_cover[t] += a;
+        }
+    }
+
+    /// Splats an item seen in local direction `dir` (unit, z > 0) at distance `dist`,
+    /// covering solid angle `solid_angle`, with radiance `l`, lying on `surface` (local
+    /// frame). The footprint is a square of that solid angle in the equal-area map.
+    #[allow(clippy::too_many_arguments)]
+    pub fn splat_square(
+        &mut self,
+        layout: &Layout,
+        dir: Vec3,
+        dist: f32,
+        solid_angle: f32,
+        l: Rgb,
+        surface: &SplatSurface,
+    ) {
+        let res = self.res as f32;
+        let uv = hemisphere_to_square(dir) * res;
+        // Texels the item covers: Ω / (2π/R²); as a square, side √ of that.
+        let texels = solid_angle / layout.texel_solid_angle;
+        // A splat smaller than a texel covers the ≤ 4 texels it overlaps by their overlap.
+        let half = 0.5 * texels.sqrt();
+        // Splats within a texel add their coverages as fractions, gaps and all, so only
+        // the part of a splat beyond one texel is enlarged: the gaps between large squares
+        // are texels that none of them covers.
+        let grown = half + (SQUARE_INFLATION - 1.0) * (half - 0.5).max(0.0);
+        // Near the horizon the map stretches angles radially, so a square of the right
+        // area reaches past the rim more than the item does below the horizon: slide
+        // it back inside instead of clipping away its energy.
+        let limit = (0.5 * res - half).max(0.0);
+        let uv = Vec2::splat(0.5 * res) + (uv - Vec2::splat(0.5 * res)).clamp(Vec2::splat(-limit), Vec2::splat(limit));
+        let (lo, hi) = (uv - Vec2::splat(grown), uv + Vec2::splat(grown));
+        let (x0, y0, x1, y1) = (lo.x.max(0.0), lo.y.max(0.0), hi.x.min(res), hi.y.min(res));
+        if x0 >= x1 || y0 >= y1 {
+            return;
+        }
+        let overlap = |a0: f32, a1: f32, k: usize| (a1.min((k + 1) as f32) - a0.max(k as f32)).max(0.0);
+        // ⌈x⌉ for x ≥ 0 without a libm call.
+        let ceil = |x: f32| {
+            let t = x as usize;
+            if (t as f32) < x { t + 1 } else { t }
+        };
+        let (i0, i1) = (x0 as usize, ceil(x1).min(self.res));
+        let (j0, j1) = (y0 as usize, ceil(y1).min(self.res));
+        for j in j0..j1 {
+            let (oy, ay) = (overlap(y0, y1, j), overlap(uv.y - half, uv.y + half, j));
+            for i in i0..i1 {
+                let (ox, ax) = (overlap(x0, x1, i), overlap(uv.x - half, uv.x + half, i));
+                self.write(j * self.res + i, ax * ay, ox * oy, l, dist, surface);
+            }
+        }
+    }
+
+    /// Rasterises a disk (world centre, unit normal, radius) exactly: each texel within
+    /// the disk's angular radius is covered by the mean of its four subsample rays'
+    /// coverages, each from its hit's distance to the disk's rim. Meant for disks spanning
+    /// several texels (the rim ramp is one subsample wide); returns the texels tested.
+    pub fn splat_disk_exact(&mut self, layout: &Layout, centre: Vec3, normal: Vec3, radius: f32, l: Rgb) -> usize {
+        let rel = centre - self.origin;
+        let dist = rel.length();
+        let local_c = self.to_local(rel);
+        let local_n = self.to_local(normal);
+        // Bounding cone of the disk seen from the receiver.
+        // Widened by two texel widths: a texel whose centre is outside may still be partly in.
+        let widen = 2.0 * layout.texel_solid_angle.sqrt();
+        let reach = radius * DISK_INFLATION;
+        let cos_cone = if dist > reach { ((reach / dist).asin() + widen).min(PI).cos() } else { -1.0 };
+        let axis = if dist > 0.0 { local_c / dist } else { Vec3::Z };
+        let denom_sign = local_n.dot(local_c);
+        let spacing = 0.5 * layout.texel_solid_angle.sqrt();
+        let surface = SplatSurface { point: local_c, normal: local_n, tolerance: 0.5 * radius };
+        let mut tested = 0;
+        for t in 0..layout.direction.len() {
+            let d = layout.direction[t];
+            if d.dot(axis) < cos_cone {
+                continue;
+            }
+            tested += 1;
+            let (mut cover, mut occlude, mut nearest) = (0.0f32, 0.0f32, f32::INFINITY);
+            for d in layout.sub_direction[t] {
+                // Ray o + s·d against the plane (p − c)·n = 0.
+                let dn = d.dot(local_n);
+                if dn == 0.0 || (dn > 0.0) != (denom_sign > 0.0) {
+                    continue;
+                }
+                let s = denom_sign / dn;
+                if s <= 0.0 {
+                    continue;
+                }
+                // Coverage of the subsample's own footprint (its angular spacing at depth
+                // s, stretched by the incidence on the disk), from the hit's distance to
+                // the rim: antialiased to well below a subsample.
+                let rho = (s * d - local_c).length();
+                let footprint = (s * spacing / dn.abs()).max(f32::MIN_POSITIVE);
+                let c = ((radius - rho) / footprint + 0.5).clamp(0.0, 1.0);
+                let o = ((reach - rho) / footprint + 0.5).clamp(0.0, 1.0);
+                if o > 0.0 {
+                    cover += c;
+                    occlude += o;
+                    nearest = nearest.min(s);
+                }
+            }
+            if occlude > 0.0 {
+                self.write(t, cover / 4.0, occlude / 4.0, l, nearest, &surface);
+            }
+        }
+        tested
+    }
+
+    /// Irradiance and open fraction of the buffer.
+    pub fn integrate(&self, layout: &Layout) -> Integral {
+        let mut e = Rgb::ZERO;
+        let mut covered = 0.0f32;
+        for t in 0..self.radiance.len() {
+            let w = layout.cos_weight[t];
+            e += self.texel_energy(t) * w;
+            covered += self.texel_cover(t) * w;
+        }
+        Integral { irradiance: e, ambient: (1.0 - covered / PI).clamp(0.0, 1.0) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_map_round_trips_and_stays_on_the_hemisphere() {
+        for j in 0..40 {
+            for i in 0..40 {
+                let u = Vec2::new((i as f32 + 0.5) / 40.0, (j as f32 + 0.5) / 40.0);
+                let d = square_to_hemisphere(u);
+                assert!((d.length() - 1.0).abs() < 1e-5 && d.z >= 0.0);
+                let back = hemisphere_to_square(d);
+                assert!((back - u).length() < 1e-4, "{u} -> {d} -> {back}");
+            }
+        }
+    }
+
+    #[test]
+    fn texels_have_equal_solid_angle_and_the_weights_sum_to_pi() {
+        for res in [4usize, 16, 33] {
+            let l = Layout::new(res);
+            let sum: f32 = l.cos_weight.iter().sum();
+            assert!((sum - PI).abs() < 1e-5, "res {res}: {sum}");
+            assert!(l.cos_weight.iter().all(|&w| w > 0.0));
+            assert!((l.texel_solid_angle * (res * res) as f32 - 2.0 * PI).abs() < 1e-5);
+            // Equal area: counting uniform directions per texel gives equal counts.
+        }
+        // Monte Carlo check of equal area: uniform hemisphere directions land evenly.
+        let res = 8;
+        let mut counts = vec![0u32; res * res];
+        let mut rng = crate::rng::Pcg32::new(3, 4);
+        let n = 256_000;
+        for _ in 0..n {
+            let z = rng.next_f32();
+            let phi = 2.0 * PI * rng.next_f32();
+            let s = (1.0 - z * z).sqrt();
+            let uv = hemisphere_to_square(Vec3::new(s * phi.cos(), s * phi.sin(), z));
+            let (i, j) = (((uv.x * res as f32) as usize).min(res - 1), ((uv.y * res as f32) as usize).min(res - 1));
+            counts[j * res + i] += 1;
+        }
+        let expected = n as f32 / (res * res) as f32;
+        assert!(counts.iter().all(|&c| (c as f32 - expected).abs() < 0.05 * expected), "{counts:?}");
+    }
+
+    #[test]
+    fn a_full_cover_integrates_to_pi_l_and_no_ambient() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        // A huge disk just above the receiver covers the hemisphere.
+        mb.splat_disk_exact(&l, Vec3::new(0.0, 0.0, 0.01), -Vec3::Z, 1e4, Rgb::ONE);
+        let i = mb.integrate(&l);
+        assert!((i.irradiance.x - PI).abs() < 1e-3 && i.ambient < 1e-6, "{i:?}");
+    }
+
+    #[test]
+    fn exact_disk_irradiance_matches_the_closed_form() {
+        // A disk of radius a at height h on the axis: E = πL·a²/(a² + h²).
+        let l = Layout::new(64);
+        let mut mb = Microbuffer::new(64);
+        for (a, h) in [(1.0f32, 1.0f32), (0.5, 2.0), (3.0, 0.5)] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            mb.splat_disk_exact(&l, Vec3::new(0.0, 0.0, h), -Vec3::Z, a, Rgb::ONE);
+            let e = mb.integrate(&l).irradiance.x;
+            let exact = PI * a * a / (a * a + h * h);
+            // Rim antialiasing leaves about 1 % where the rim runs along the texel grid
+            // (an axial disk's rim maps to a square aligned with it).
+            assert!((e - exact).abs() < 0.015 * exact, "a {a} h {h}: {e} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn squares_carry_their_solid_angle_and_the_nearest_wins() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        let dir = Vec3::new(0.1, 0.2, 1.0).normalize();
+        // A splat within a texel: coverage and occlusion are its solid angle, in texels.
+        let omega = 0.3 * l.texel_solid_angle;
+        let on = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01 };
+        mb.splat_square(&l, dir, 1.0, omega, Rgb::ONE, &on(1.0));
+        let cov: f32 = mb.coverage.iter().sum();
+        assert!((cov - 0.3).abs() < 1e-5, "{cov}");
+        let occ: f32 = mb.occlusion.iter().sum();
+        assert!((occ - 0.3).abs() < 1e-5, "{occ}");
+        // A 3×3-texel splat occludes over its part beyond one texel enlarged: 2 + 2·1.5 = 4 wide.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, 9.0 * l.texel_solid_angle, Rgb::ONE, &on(1.0));
+        let (cov, occ): (f32, f32) = (mb.coverage.iter().sum(), mb.occlusion.iter().sum());
+        let wide = 1.0 + SQUARE_INFLATION * 2.0;
+        assert!((cov - 9.0).abs() < 1e-4 && (occ - wide * wide).abs() < 1e-4, "{cov} {occ}");
+        // A big near square hides a far one behind it; the far one fills no texel.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 5.0, 9.0 * l.texel_solid_angle, Rgb::new(0.0, 1.0, 0.0), &on(5.0));
+        mb.splat_square(&l, dir, 1.0, 25.0 * l.texel_solid_angle, Rgb::new(1.0, 0.0, 0.0), &on(1.0));
+        let green: f32 = mb.radiance.iter().map(|r| r.y).sum();
+        let red: f32 = mb.radiance.iter().map(|r| r.x).sum();
+        assert!(green < 1e-5 && (red - 25.0).abs() < 0.5, "green {green} red {red}");
+        // Same-depth splats add their energy: two halves of a texel make one.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, 0.5 * l.texel_solid_angle, Rgb::ONE, &on(1.0));
+        mb.splat_square(&l, dir, 1.0, 0.5 * l.texel_solid_angle, Rgb::ONE, &on(1.0));
+        assert!((mb.coverage.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,317 @@
+//! `gather DIR --shots shots.toml`: renders the shots of a scene from its bake. Reads
+//! `DIR/scene.pbgi` and `DIR/tree.pbgi`; writes `DIR/SHOT.exr` (layers beauty, direct,
+//! indirect, ao, albedo, normal, depth), `DIR/SHOT.png` and `DIR/SHOT.stats.json`.
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use pbgi::camera::{Camera, Filter};
+use pbgi::direct_light::LightSet;
+use pbgi::render::{self, Frame, RenderParams, SceneRefs};
+use pbgi_formats::image_io::{self, ChannelImage};
+use pbgi_formats::scene_archive::SceneArchive;
+use pbgi_formats::shots::{PixelFilter, ShotDesc, ShotsDesc};
+use pbgi_formats::tree_archive::TreeArchive;
+use pbgi_stages::cli::{self, CommonArgs, ReadArgs, Ui};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+const STAGE: &str = "gather";
+
+/// Render shots with point-based indirect illumination.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Folder holding scene.pbgi and tree.pbgi (out/SCENE); renders go there too.
+    dir: PathBuf,
+    /// The shots file (scenes/SCENE/shots.toml).
+    #[arg(long)]
+    shots: PathBuf,
+    /// Render only these shots (repeatable) [default: all].
+    #[arg(long = "shot", value_name = "NAME")]
+    only: Vec<String>,
+    /// Output folder [default: DIR].
+    #[arg(short, long)]
+    out: Option<PathBuf>,
+    /// Maximal solid angle (sr) under which a tree node is splatted as one cluster.
+    #[arg(long, value_name = "SR")]
+    max_solid_angle: Option<f32>,
+    /// Microbuffer resolution R (R×R texels over the hemisphere).
+    #[arg(long, value_name = "R", value_parser = clap::value_parser!(u32).range(2..=256))]
+    resolution: Option<u32>,
+    /// Disks subtending more than this (sr) are rasterised exactly.
+    #[arg(long, value_name = "SR")]
+    near_field: Option<f32>,
+    /// Samples per pixel (overrides the shot's spp).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    spp: Option<u32>,
+    /// Shadow rays per polygonal light per sample.
+    #[arg(long, value_name = "N")]
+    light_samples: Option<u32>,
+    /// Sky rays per sample.
+    #[arg(long, value_name = "N")]
+    sky_samples: Option<u32>,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Direct light only (no tree needed).
+    #[arg(long)]
+    no_indirect: bool,
+    /// Also write the microbuffer of pixel X,Y's receiver as SHOT.mb-X-Y.exr/.png.
+    #[arg(long, value_name = "X,Y")]
+    microbuffer: Option<String>,
+    /// Compare the beauty layer with this EXR and record the error beside the run time.
+    #[arg(long, value_name = "REF.exr")]
+    reference: Option<PathBuf>,
+    /// Exposure of the PNG preview.
+    #[arg(long, default_value_t = 1.0)]
+    exposure: f32,
+    #[command(flatten)]
+    read: ReadArgs,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    cli::run(STAGE, || body(args))
+}
+
+fn body(args: Args) -> anyhow::Result<()> {
+    let ui = Ui::new(STAGE, &args.common)?;
+    let opts = args.read.open_options();
+    let load = Instant::now();
+    let shots = ShotsDesc::load(&args.shots)?;
+    let selected = shots.select(&args.only)?;
+    let microbuffer = args.microbuffer.as_deref().map(parse_pixel).transpose()?;
+    let scene = SceneArchive::open(&args.dir.join("scene.pbgi"), &opts)?;
+    let tree = if args.no_indirect {
+        None
+    } else {
+        let t = TreeArchive::open(&args.dir.join("tree.pbgi"), &opts)?;
+        t.require_scene(&scene)?;
+        Some(t)
+    };
+    let caster = scene.ray_caster();
+    let lights = LightSet::collect(scene.triangles(), &scene.materials, &scene.lights);
+    if lights.is_empty() {
+        ui.warn(format!("{}: the scene has no lights; the render is black", args.dir.join("scene.pbgi").display()));
+    }
+    let tree_view = tree.as_ref().map(|t| t.view());
+    let gather_tree = tree_view.as_ref().map(pbgi::gather::GatherTree::new);
+    let refs = SceneRefs { caster: &caster, lights: &lights, materials: &scene.materials, tree: gather_tree.as_ref() };
+    let load_s = load.elapsed().as_secs_f64();
+    let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
+
+    let reference = args.reference.as_ref().map(|p| image_io::read_exr(p).map(|img| (p.clone(), img))).transpose()?;
+    for shot in selected {
+        let params = render_params(&args, &scene, shot);
+        let camera = Camera::look_at(shot.eye, shot.target, shot.up, shot.fov_degrees, shot.width, shot.height);
+        let progress = ui.progress();
+        let started = Instant::now();
+        let (frame, stats) = render::render(&refs, &camera, &params, &progress);
+        let render_s = started.elapsed().as_secs_f64();
+        drop(progress);
+
+        let exr = out.join(format!("{}.exr", shot.name));
+        if frame.beauty.iter().any(|c| !c.is_finite()) {
+            bail!(
+                "shot {}: the render has non-finite pixels, not written to {} (a bug: please report it with the scene)",
+                shot.name,
+                exr.display()
+            );
+        }
+        let write = Instant::now();
+        image_io::write_exr(&exr, &layers(&frame))?;
+        image_io::write_png(
+            &out.join(format!("{}.png", shot.name)),
+            frame.width as usize,
+            frame.height as usize,
+            &frame.beauty,
+            args.exposure,
+        )?;
+        if let Some((x, y)) = microbuffer {
+            write_microbuffer(&refs, &camera, &params, x, y, &out, &shot.name)?;
+        }
+        let write_s = write.elapsed().as_secs_f64();
+
+        let error = match &reference {
+            Some((path, img)) => {
+                if img.width != frame.width as usize || img.height != frame.height as usize {
+                    bail!(
+                        "{}: is {}x{}, the shot {} is {}x{}",
+                        path.display(),
+                        img.width,
+                        img.height,
+                        shot.name,
+                        frame.width,
+                        frame.height
+                    );
+                }
+                let layer = if img.channel("beauty.R").is_some() { "beauty" } else { "" };
+                Some(pbgi::metrics::compare(&frame.beauty, &img.rgb(path, layer)?))
+            }
+            None => None,
+        };
+        let g = &stats.gather;
+        let receivers = g.receivers.max(1) as f64;
+        let splats_per_s = g.splats() as f64 / (stats.gather_thread_s / rayon::current_num_threads() as f64).max(1e-9);
+        let pixels = f64::from(frame.width) * f64::from(frame.height);
+        let mut report = json!({
+            "shot": shot.name,
+            "width": frame.width, "height": frame.height, "spp": params.spp,
+            "parameters": {
+                "max_solid_angle": params.gather.max_solid_angle,
+                "resolution": params.gather.resolution,
+                "near_field": params.gather.near_field,
+                "light_samples": params.light.light,
+                "sky_samples": params.light.sky,
+                "filter": format!("{:?}", params.filter),
+                "seed": params.seed,
+                "indirect": tree.is_some(),
+            },
+            "seconds": { "load": load_s, "render": render_s, "write": write_s,
+                         "gather_thread": stats.gather_thread_s, "shade_thread": stats.shade_thread_s },
+            "threads": rayon::current_num_threads(),
+            "receivers": g.receivers,
+            "receivers_per_pixel": g.receivers as f64 / pixels,
+            "nodes_visited_per_receiver": { "mean": g.nodes_visited as f64 / receivers, "max": g.max_nodes_visited },
+            "splats": { "cluster": g.cluster_splats, "disk": g.disk_splats, "exact_disk": g.exact_disks, "total": g.splats() },
+            "splats_per_second": splats_per_s,
+            "primary_samples": stats.samples,
+            "shadow_rays": stats.shadow_rays,
+        });
+        if let Some(e) = &error {
+            report["error"] = json!({
+                "reference": args.reference.as_ref().map(|p| p.display().to_string()),
+                "rmse": e.rmse, "relmse": e.relmse, "mean_relative": e.mean_relative,
+                "max_abs": e.max_abs, "psnr": e.psnr, "mean_ratio": e.mean_ratio,
+            });
+        }
+        let stats_path = out.join(format!("{}.stats.json", shot.name));
+        write_text(&stats_path, &serde_json::to_string_pretty(&report)?)?;
+        let error_text = error.map_or(String::new(), |e| {
+            format!(", error vs reference: mean relative {:.2} %, RMSE {:.5}", 100.0 * e.mean_relative, e.rmse)
+        });
+        ui.summary(format!(
+            "{} {}x{} spp {}: {:.2} s ({:.2} receivers/pixel, {:.0} nodes/receiver, {:.1} M splats/s){error_text} -> {}",
+            shot.name,
+            frame.width,
+            frame.height,
+            params.spp,
+            render_s,
+            g.receivers as f64 / pixels,
+            g.nodes_visited as f64 / receivers,
+            splats_per_s / 1e6,
+            exr.display()
+        ));
+    }
+    Ok(())
+}
+
+fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderParams {
+    let g = &scene.gather;
+    let mut p = RenderParams {
+        spp: args.spp.unwrap_or(shot.spp),
+        filter: match shot.filter {
+            PixelFilter::Box => Filter::Box,
+            PixelFilter::Gaussian => Filter::Gaussian { sigma: 0.5, radius: 2.0 },
+        },
+        light: pbgi::direct_light::SampleCounts { light: g.light_samples, sky: g.sky_samples },
+        gather: g.params,
+        seed: args.seed,
+    };
+    if let Some(v) = args.max_solid_angle {
+        p.gather.max_solid_angle = v;
+    }
+    if let Some(v) = args.resolution {
+        p.gather.resolution = v as usize;
+    }
+    if let Some(v) = args.near_field {
+        p.gather.near_field = v;
+    }
+    if let Some(v) = args.light_samples {
+        p.light.light = v;
+    }
+    if let Some(v) = args.sky_samples {
+        p.light.sky = v;
+    }
+    p
+}
+
+fn parse_pixel(s: &str) -> anyhow::Result<(u32, u32)> {
+    let parse = || -> Option<(u32, u32)> {
+        let (x, y) = s.split_once(',')?;
+        Some((x.trim().parse().ok()?, y.trim().parse().ok()?))
+    };
+    parse().with_context(|| format!("--microbuffer {s:?}: expected X,Y pixel coordinates, e.g. 256,300"))
+}
+
+/// The frame as EXR channels: `beauty.R` … plus bare `R, G, B` (the beauty) for viewers.
+fn layers(f: &Frame) -> ChannelImage {
+    let mut channels = Vec::new();
+    let mut rgb = |name: &str, v: &[glam::Vec3]| {
+        for (k, c) in ["R", "G", "B"].iter().enumerate() {
+            let key = if name.is_empty() { (*c).to_owned() } else { format!("{name}.{c}") };
+            channels.push((key, v.iter().map(|p| p[k]).collect()));
+        }
+    };
+    rgb("", &f.beauty);
+    rgb("beauty", &f.beauty);
+    rgb("direct", &f.direct);
+    rgb("indirect", &f.indirect);
+    rgb("albedo", &f.albedo);
+    for (k, c) in ["X", "Y", "Z"].iter().enumerate() {
+        channels.push((format!("normal.{c}"), f.normal.iter().map(|p| p[k]).collect()));
+    }
+    channels.push(("depth.Z".to_owned(), f.depth.clone()));
+    channels.push(("ao.Y".to_owned(), f.ao.clone()));
+    ChannelImage { width: f.width as usize, height: f.height as usize, channels }
+}
+
+fn write_microbuffer(
+    refs: &SceneRefs<'_>,
+    camera: &Camera,
+    params: &RenderParams,
+    x: u32,
+    y: u32,
+    out: &Path,
+    shot: &str,
+) -> anyhow::Result<()> {
+    if x >= camera.width || y >= camera.height {
+        bail!("--microbuffer {x},{y} is outside the {}x{} image of shot {shot}", camera.width, camera.height);
+    }
+    let Some((mb, _)) = render::microbuffer_at(refs, camera, params, x, y) else {
+        bail!("--microbuffer {x},{y}: that pixel of shot {shot} sees no surface (or there is no tree)");
+    };
+    let res = mb.res;
+    // Rows from the top: flip v so that the image's up is +v of the map.
+    let flip = |v: &[f32]| -> Vec<f32> { (0..res * res).map(|i| v[(res - 1 - i / res) * res + i % res]).collect() };
+    // What the receiver sees per texel: the nearest surface and what shows through it.
+    let texel = |i: usize| (res - 1 - i / res) * res + i % res;
+    let rad: Vec<glam::Vec3> = (0..res * res).map(|i| mb.texel_energy(texel(i))).collect();
+    let cover: Vec<f32> = (0..res * res).map(|i| mb.texel_cover(texel(i))).collect();
+    let img = ChannelImage {
+        width: res,
+        height: res,
+        channels: vec![
+            ("R".into(), rad.iter().map(|c| c.x).collect()),
+            ("G".into(), rad.iter().map(|c| c.y).collect()),
+            ("B".into(), rad.iter().map(|c| c.z).collect()),
+            ("coverage.Y".into(), cover),
+            ("depth.Z".into(), flip(&mb.depth).iter().map(|d| if d.is_finite() { *d } else { 0.0 }).collect()),
+        ],
+    };
+    let stem = format!("{shot}.mb-{x}-{y}");
+    image_io::write_exr(&out.join(format!("{stem}.exr")), &img)?;
+    image_io::write_png(&out.join(format!("{stem}.png")), res, res, &rad, 1.0)?;
+    Ok(())
+}
+
+fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,200 @@
+//! gather end to end: outputs and their layers, determinism across thread counts, the
+//! microbuffer view, make rerunning only gather when a camera changes, and bad input.
+
+mod common;
+use common::*;
+use pbgi_formats::image_io;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, SystemTime};
+
+const SHOTS: &str = "[[shot]]\nname = \"small\"\neye = [0, 0, 3.9]\ntarget = [0, 0, 0]\nfov = 39.3\n\
+width = 40\nheight = 32\nspp = 1\n\n[[shot]]\nname = \"side\"\neye = [0.6, 0.3, 0.9]\n\
+target = [-0.3, -0.5, -0.4]\nfov = 60\nwidth = 24\nheight = 24\nspp = 1\n";
+
+/// A small Cornell box in `dir/scene` (the project's OBJ, few surfels) with two tiny shots.
+fn small_cornell(dir: &Path, surfels: u32) -> PathBuf {
+    let scene = dir.join("scene");
+    std::fs::create_dir_all(&scene).unwrap();
+    for f in ["cornell-box.obj", "cornell-box.mtl"] {
+        std::fs::copy(root().join("scenes/cornell-box").join(f), scene.join(f)).unwrap();
+    }
+    write(
+        &scene,
+        "scene.toml",
+        &format!("[[geometry]]\nobj = \"cornell-box.obj\"\n[bake]\nsurfel_count = {surfels}\n"),
+    );
+    write(&scene, "shots.toml", SHOTS);
+    scene
+}
+
+fn bake(dir: &Path) {
+    for (stage, args) in [
+        ("surfelize", vec!["scene/scene.toml", "-o", "out", "-q"]),
+        ("bake-direct", vec!["out", "-q"]),
+        ("build-tree", vec!["out", "-q"]),
+    ] {
+        let r = run(stage, &args, dir);
+        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
+    }
+}
+
+#[test]
+fn renders_every_layer_finite_and_the_same_bytes_whatever_the_thread_count() {
+    let d = tempfile::tempdir().unwrap();
+    small_cornell(d.path(), 3000);
+    bake(d.path());
+    let render = |threads: &str, out: &str| {
+        let r = run("gather", &["out", "--shots", "scene/shots.toml", "--threads", threads, "-o", out], d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        assert!(r.stdout.contains("small 40x32 spp 1") && r.stdout.contains("side 24x24"), "{}", r.stdout);
+    };
+    std::fs::create_dir_all(d.path().join("two")).unwrap();
+    render("1", "out");
+    render("2", "two");
+    for f in ["small.exr", "small.png", "side.exr"] {
+        let (a, b) = (
+            std::fs::read(d.path().join("out").join(f)).unwrap(),
+            std::fs::read(d.path().join("two").join(f)).unwrap(),
+        );
+        assert!(a == b, "{f} differs between 1 and 2 threads");
+    }
+    let img = image_io::read_exr(&d.path().join("out/small.exr")).unwrap();
+    assert_eq!((img.width, img.height), (40, 32));
+    for layer in ["beauty", "direct", "indirect", "albedo"] {
+        for c in ["R", "G", "B"] {
+            let name = format!("{layer}.{c}");
+            let v = img.channel(&name).unwrap_or_else(|| panic!("no channel {name}"));
+            assert!(v.iter().all(|x| x.is_finite() && *x >= 0.0), "{name} has a negative or non-finite pixel");
+        }
+    }
+    for name in ["normal.X", "normal.Y", "normal.Z", "depth.Z", "ao.Y", "R", "G", "B"] {
+        let v = img.channel(name).unwrap_or_else(|| panic!("no channel {name}"));
+        assert!(v.iter().all(|x| x.is_finite()), "{name} has a non-finite pixel");
+    }
+    // The box is closed but for the camera's side, so indirect light reaches every pixel
+    // that sees a wall; AO is a fraction.
+    let indirect = img.channel("indirect.G").unwrap();
+    assert!(indirect.iter().filter(|&&x| x > 0.0).count() > indirect.len() / 2);
+    assert!(img.channel("ao.Y").unwrap().iter().all(|a| (0.0..=1.0).contains(a)));
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("out/small.stats.json")).unwrap()).unwrap();
+    for key in ["seconds", "receivers", "nodes_visited_per_receiver", "splats_per_second", "parameters"] {
+        assert!(stats.get(key).is_some(), "stats.json lacks {key}: {stats}");
+    }
+    assert!(stats["nodes_visited_per_receiver"]["max"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn writes_the_microbuffer_a_pixel_sees() {
+    let d = tempfile::tempdir().unwrap();
+    small_cornell(d.path(), 2000);
+    bake(d.path());
+    let r = run(
+        "gather",
+        &["out", "--shots", "scene/shots.toml", "--shot", "small", "--microbuffer", "20,16", "-q"],
+        d.path(),
+    );
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let mb = image_io::read_exr(&d.path().join("out/small.mb-20-16.exr")).unwrap();
+    assert_eq!((mb.width, mb.height), (16, 16), "the default R");
+    // The centre pixel sees the back wall; its receiver's hemisphere is mostly covered.
+    let cover = mb.channel("coverage.Y").unwrap();
+    assert!(cover.iter().sum::<f32>() > 0.5 * cover.len() as f32);
+    assert!(d.path().join("out/small.mb-20-16.png").exists());
+    assert!(!d.path().join("out/side.exr").exists(), "--shot renders only that shot");
+    let r =
+        run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "small", "--microbuffer", "40,3"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains("outside the 40x32 image"), "{}", r.stderr);
+}
+
+#[test]
+fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
+    let d = tempfile::tempdir().unwrap();
+    small_cornell(d.path(), 1000);
+    bake(d.path());
+    let r = run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "top"], d.path());
+    assert_clean_failure(&r, "shots.toml", "no shot named `top` (shots: small, side)");
+    let r = run("gather", &["out", "--shots", "scene/shots.toml", "--max-solid-angel", "0.1"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains("--max-solid-angel"), "{}", r.stderr);
+    let r = run("gather", &["out", "--shots", "scene/shots.toml", "--microbuffer", "3;4"], d.path());
+    assert_clean_failure(&r, "--microbuffer", "expected X,Y");
+    // A tree baked from another scene (more surfels) is refused by fingerprint.
+    std::fs::create_dir_all(d.path().join("other")).unwrap();
+    write(
+        &d.path().join("scene"),
+        "other.toml",
+        "[[geometry]]\nobj = \"cornell-box.obj\"\n[bake]\nsurfel_count = 1200\n",
+    );
+    for (stage, args) in [
+        ("surfelize", vec!["scene/other.toml", "-o", "other", "-q"]),
+        ("bake-direct", vec!["other", "-q"]),
+        ("build-tree", vec!["other", "-q"]),
+    ] {
+        assert_eq!(run(stage, &args, d.path()).status, 0);
+    }
+    std::fs::copy(d.path().join("other/tree.pbgi"), d.path().join("out/tree.pbgi")).unwrap();
+    let r = run("gather", &["out", "--shots", "scene/shots.toml"], d.path());
+    assert_clean_failure(&r, "tree.pbgi", "build-tree");
+    assert!(!d.path().join("out/small.exr").exists(), "no output on failure");
+}
+
+/// `make` on the scratch scene with the test's binaries (-o: never rebuild them).
+fn make(dir: &Path, args: &[&str]) -> (i32, String) {
+    let bin = bin("gather").parent().unwrap().to_owned();
+    let mut cmd = Command::new("make");
+    cmd.arg("-C").arg(root()).arg("--no-print-directory");
+    cmd.arg(format!("SCENE_DIR={}", dir.join("scene").display()));
+    cmd.arg(format!("OUT={}", dir.join("out").display()));
+    cmd.arg(format!("BIN={}", bin.display()));
+    for b in ["surfelize", "bake-direct", "build-tree", "gather", "pbgi-dump", "pbgi-reference", "pbgi-compare"] {
+        cmd.arg("-o").arg(bin.join(b));
+    }
+    let out = cmd.args(args).output().expect("make runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+/// Sets every file under `dir` to one time in the past, then `edited` to a later one
+/// (still past: make warns of clock skew at future times): only `edited` is newer.
+fn edit(dir: &Path, edited: &str) {
+    let set =
+        |path: &Path, t: SystemTime| std::fs::File::options().append(true).open(path).unwrap().set_modified(t).unwrap();
+    let now = SystemTime::now();
+    for f in files_under(dir) {
+        set(&f, now - Duration::from_secs(100));
+    }
+    set(&dir.join(edited), now - Duration::from_secs(50));
+}
+
+#[test]
+fn make_reruns_only_gather_when_a_camera_changes() {
+    let d = tempfile::tempdir().unwrap();
+    small_cornell(d.path(), 1000);
+    let (status, log) = make(d.path(), &["render"]);
+    assert_eq!(status, 0, "{log}");
+    assert!(d.path().join("out/small.exr").exists() && d.path().join("out/side.exr").exists(), "{log}");
+    let (status, log) = make(d.path(), &["-q", "render"]);
+    assert_eq!(status, 0, "everything is up to date after a render:\n{log}");
+
+    edit(d.path(), "scene/shots.toml");
+    let (status, plan) = make(d.path(), &["-n", "render"]);
+    assert_eq!(status, 0, "{plan}");
+    let commands: Vec<&str> = plan.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(commands.len(), 2, "one gather per shot:\n{plan}");
+    assert!(commands.iter().all(|l| l.contains("/gather ")), "only gather reruns:\n{plan}");
+    let (_, plan) = make(d.path(), &["-n", "render", "SHOT=side"]);
+    assert!(plan.contains("--shot side") && !plan.contains("--shot small"), "{plan}");
+
+    // (Run for real: `make -n` does not follow a grouped target's dependents.)
+    edit(d.path(), "scene/scene.toml");
+    let (status, log) = make(d.path(), &["render"]);
+    assert_eq!(status, 0, "{log}");
+    for stage in ["/surfelize ", "/bake-direct ", "/build-tree ", "/gather "] {
+        assert!(log.contains(stage), "a scene edit reruns {stage}:\n{log}");
+    }
+}
