@@ -8,7 +8,7 @@ OUT ?= out/$(SCENE)
 BIN ?= target/release
 CARGO ?= cargo
 
-STAGES := surfelize bake-direct build-tree gather pbgi-dump pbgi-reference pbgi-compare
+STAGES := surfelize bake-direct build-tree gather pbgi-dump pbgi-reference pbgi-compare pbgi-report
 STAGE_BINS := $(addprefix $(BIN)/,$(STAGES))
 RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') \
 	Cargo.toml formats/Cargo.toml stages/Cargo.toml $(wildcard Cargo.lock)
@@ -62,6 +62,21 @@ $(OUT)/%.ref.exr: $(SHOTS_FILE) $(OUT)/scene.pbgi $(BIN)/pbgi-reference
 	$(BIN)/pbgi-reference $(OUT) --shots $(SHOTS_FILE) --shot $* --spp $(REF_SPP) --max-depth $(REF_DEPTH)
 
 reference: $(foreach s,$(SHOT),$(OUT)/$(s).ref.exr)
+
+# Error against run time (pbgi-report): gather's max-solid-angle x resolution sweep and
+# the path tracer's spp sweep on one shot (SHOT=, else the first), against the shot's
+# reference rendered at REPORT_REF_SPP (the reference rule above, raised for the report;
+# pbgi-report renders its own in $(OUT)/report when an older one has fewer samples).
+# REPORT_FLAGS passes more, e.g. REPORT_FLAGS=--quick or
+# REPORT_FLAGS="--variant 'pbgi:' --variant 'factorized:--factorized'".
+REPORT_REF_SPP ?= 4096
+REPORT_SHOT = $(firstword $(SHOT))
+REPORT_FLAGS ?=
+.PHONY: report
+report: REF_SPP = $(REPORT_REF_SPP)
+report: $(OUT)/tree.pbgi $(OUT)/$(REPORT_SHOT).ref.exr $(BIN)/pbgi-report $(BIN)/gather $(BIN)/pbgi-reference
+	$(BIN)/pbgi-report $(OUT) --shots $(SHOTS_FILE) --shot $(REPORT_SHOT) --reference $(OUT)/$(REPORT_SHOT).ref.exr \
+		--ref-spp $(REPORT_REF_SPP) --max-depth $(REF_DEPTH) -o $(OUT)/report $(REPORT_FLAGS)
 
 test:
 	$(CARGO) test --workspace --locked

@@ -76,9 +76,215 @@ fn bench_scene(scratch: &Path) -> (String, PathBuf) {
     }
 }
 
+/// A baked, tree-built cloud of `count` surfels over `scene`, ready to gather from.
+struct Baked {
+    surfels: pbgi::surfelize::SurfelColumns,
+    tree: pbgi::octree::Tree,
+    seconds: f64,
+}
+
+fn bake_for_gather(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, count: u64) -> Baked {
+    let started = Instant::now();
+    let params = SurfelizeParams { density: SurfelDensity::Count(count), ..SurfelizeParams::default() };
+    let (surfels, _) = surfelize(scene.mesh.view(), &scene.materials, &params, &PhaseTimer::new()).expect("surfelize");
+    let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
+    let bake = pbgi::bake::BakeParams { counts: pbgi::direct_light::SampleCounts { light: 8, sky: 8 }, seed: 1 };
+    let (direct, _) =
+        pbgi::bake::bake_direct(caster, &lights, surfels.view(), &scene.materials, &bake, &PhaseTimer::new());
+    let tree = pbgi::octree::build(
+        surfels.view(),
+        &direct.radiance,
+        direct.emission.as_deref(),
+        &pbgi::octree::TreeParams::default(),
+        &PhaseTimer::new(),
+    );
+    Baked { surfels, tree, seconds: started.elapsed().as_secs_f64() }
+}
+
+/// One render at 1 sample per pixel; prints time, receivers and splat rate.
+fn gather_run(
+    label: &str,
+    scene: &pbgi::scene::Scene,
+    caster: &pbgi::raycast::RayCaster<'_>,
+    baked: &Baked,
+    camera: &pbgi::camera::Camera,
+    params: &pbgi::render::RenderParams,
+    goal: &str,
+) -> f64 {
+    let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
+    let view = baked.tree.view();
+    let tree = pbgi::gather::GatherTree::new(&view);
+    let refs = pbgi::render::SceneRefs { caster, lights: &lights, materials: &scene.materials, tree: Some(&tree) };
+    let runs = if camera.width * camera.height > 400_000 { 1 } else { 3 };
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..runs {
+        let ((_, stats), s) = time(|| pbgi::render::render(&refs, camera, params, &pbgi::progress::Silent));
+        times.push(s);
+        last = Some(stats);
+    }
+    let stats = last.expect("a run");
+    let t = median(times);
+    let g = &stats.gather;
+    let splat_rate = g.splats() as f64 / (stats.gather_thread_s / rayon::current_num_threads() as f64).max(1e-9);
+    println!(
+        "gather {label} {}x{} spp 1: {:.2} s (median of {runs}){goal}; {:.2} receivers/pixel, {:.1} µs/receiver (thread time), {:.0} nodes/receiver, {:.1} M splats/s   goal >= 50 M/s",
+        camera.width,
+        camera.height,
+        t,
+        g.receivers as f64 / f64::from(camera.width * camera.height),
+        stats.gather_thread_s / g.receivers.max(1) as f64 * 1e6,
+        g.nodes_visited as f64 / g.receivers.max(1) as f64,
+        splat_rate / 1e6
+    );
+    t
+}
+
+/// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128², per-receiver
+/// and factorized, against path-traced frames of the same path length.
+fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
+    use glam::Vec3;
+    use pbgi::camera::Camera;
+    let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
+    let view = baked.tree.view();
+    let tree = pbgi::gather::GatherTree::new(&view);
+    let refs = pbgi::render::SceneRefs { caster, lights: &lights, materials: &scene.materials, tree: Some(&tree) };
+    let camera = |t: usize| {
+        let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);
+        Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, 128, 128)
+    };
+    let sampler = pbgi::path_tracer::LightSampler::new(&lights, caster, &scene.materials, 2.0);
+    let tracer = pbgi::path_tracer::Tracer {
+        caster,
+        materials: &scene.materials,
+        sampler,
+        params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 3 },
+    };
+    let spp = 512;
+    let reference: Vec<Vec<Vec3>> = (0..10)
+        .map(|t| {
+            let c = camera(t);
+            let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
+            pbgi::path_tracer::render_pass(&tracer, &c, 0, spp, &mut sums);
+            sums.iter().map(|s| s.indirect / spp as f32).collect()
+        })
+        .collect();
+    let frames = |params: &pbgi::render::RenderParams| -> Vec<Vec<Vec3>> {
+        (0..10).map(|t| pbgi::render::render(&refs, &camera(t), params, &pbgi::progress::Silent).0.indirect).collect()
+    };
+    let alone = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+    let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
+    let (f_alone, f_shared) = (frames(&alone), frames(&shared));
+    // The reference's own noise sets a floor: two references of different seeds.
+    let tracer2 =
+        pbgi::path_tracer::Tracer { params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 4 }, ..tracer };
+    let reference2: Vec<Vec<Vec3>> = (0..10)
+        .map(|t| {
+            let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
+            pbgi::path_tracer::render_pass(&tracer2, &camera(t), 0, spp, &mut sums);
+            sums.iter().map(|s| s.indirect / spp as f32).collect()
+        })
+        .collect();
+    println!(
+        "flicker of the indirect layer, Cornell box 128², 10 frames: per-receiver {:.4}, factorized {:.4} (reference noise floor {:.4})   goal: factorized no worse",
+        pbgi::metrics::flicker(&f_alone, &reference),
+        pbgi::metrics::flicker(&f_shared, &reference),
+        pbgi::metrics::flicker(&reference2, &reference)
+    );
+}
+
+fn gather_bench(quick: bool) {
+    use glam::Vec3;
+    use pbgi::camera::Camera;
+    // The Cornell box, default bake (100 k surfels), the front shot at 512².
+    {
+        let toml = root().join("scenes/cornell-box/scene.toml");
+        let mut loaded = scene_load::load(&toml).expect("Cornell box loads");
+        let built = pbgi::raycast::build(&loaded.scene.mesh.positions);
+        loaded.scene.mesh = loaded.scene.mesh.permuted(&built.order);
+        let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
+        let baked = bake_for_gather(&loaded.scene, &caster, 100_000);
+        let camera = Camera::look_at(Vec3::new(0.0, 0.0, 3.9), Vec3::ZERO, Vec3::Y, 39.3077, 512, 512);
+        let alone = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+        let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
+        let t_alone =
+            gather_run("cornell-box 100 k", &loaded.scene, &caster, &baked, &camera, &alone, "   goal <= 2 s");
+        let t_shared = gather_run(
+            "cornell-box 100 k factorized",
+            &loaded.scene,
+            &caster,
+            &baked,
+            &camera,
+            &shared,
+            "   goal <= 2 s",
+        );
+        println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
+        flicker_bench(&loaded.scene, &caster, &baked);
+    }
+    // Sponza at its standard view: 1280×720 at 1 M surfels, and a 320×180 crop of the
+    // cost per receiver at 100 k, 1 M and 10 M surfels (should grow like log N).
+    let sponza = root().join("../shared/scenes/sponza-dabrovic/sponza.obj");
+    if !sponza.exists() {
+        println!("gather sponza: skipped (../shared/scenes/sponza-dabrovic not found)");
+        return;
+    }
+    let scratch = tempfile::tempdir().expect("scratch dir");
+    let (_, toml) = bench_scene(scratch.path());
+    let mut loaded = scene_load::load(&toml).expect("Sponza loads");
+    let built = pbgi::raycast::build(&loaded.scene.mesh.positions);
+    loaded.scene.mesh = loaded.scene.mesh.permuted(&built.order);
+    let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
+    let (eye, target, up) = (
+        Vec3::new(14.4499, 6.89415, -1.18547),
+        Vec3::new(13.4563, 6.78438, -1.15861),
+        Vec3::new(-0.109708, 0.993957, 0.00374357),
+    );
+    // The standard view's 90.47° horizontal field at 4:3 is 74.2° vertical.
+    let fov_y = 74.19;
+    let sizes: &[u64] = if quick { &[100_000, 1_000_000] } else { &[100_000, 1_000_000, 10_000_000] };
+    let mut per_size = Vec::new();
+    for &count in sizes {
+        let baked = bake_for_gather(&loaded.scene, &caster, count);
+        println!(
+            "    sponza {} k surfels baked (surfelize, 8+8 shadow rays, tree) in {:.1} s",
+            count / 1000,
+            baked.seconds
+        );
+        let small = Camera::look_at(eye, target, up, fov_y, 320, 180);
+        let params = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+        let t = gather_run(&format!("sponza {} k", count / 1000), &loaded.scene, &caster, &baked, &small, &params, "");
+        per_size.push((count, t));
+        if count == 1_000_000 {
+            let full = Camera::look_at(eye, target, up, fov_y, 1280, 720);
+            let alone = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+            let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
+            let t_alone = gather_run("sponza 1 M", &loaded.scene, &caster, &baked, &full, &alone, "   goal <= 15 s");
+            let t_shared =
+                gather_run("sponza 1 M factorized", &loaded.scene, &caster, &baked, &full, &shared, "   goal <= 15 s");
+            println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
+        }
+        drop(baked.surfels);
+    }
+    let (n0, t0) = per_size[0];
+    let growth: Vec<String> = per_size
+        .iter()
+        .map(|&(n, t)| {
+            format!("{} k: {:.2}× (log N ratio {:.2})", n / 1000, t / t0, (n as f64).ln() / (n0 as f64).ln())
+        })
+        .collect();
+    println!("gather time by cloud size, relative to 100 k: {}", growth.join(", "));
+}
+
 fn main() {
     let threads = rayon::current_num_threads();
     println!("pbgi bench — {threads} threads, release build");
+    let quick = std::env::var_os("PBGI_BENCH_QUICK").is_some();
+    // PBGI_BENCH_ONLY=gather runs the gather figures alone.
+    let only = std::env::var("PBGI_BENCH_ONLY").unwrap_or_default();
+    if only == "gather" {
+        gather_bench(quick);
+        return;
+    }
     let scratch = tempfile::tempdir().expect("scratch dir");
     let (name, toml) = bench_scene(scratch.path());
     let (mut loaded, load_s) = time(|| scene_load::load(&toml).expect("bench scene loads"));
@@ -92,8 +298,7 @@ fn main() {
 
     // Surfelize throughput.
     let mut last = None;
-    // PBGI_BENCH_QUICK=1 skips the 10 M cloud (and so the 10 M open timings).
-    let quick = std::env::var_os("PBGI_BENCH_QUICK").is_some();
+    // PBGI_BENCH_QUICK=1 skips the 10 M clouds (and so the 10 M open timings).
     let sizes: &[(u64, usize)] = if quick { &[(1_000_000, 3)] } else { &[(1_000_000, 3), (10_000_000, 1)] };
     for &(count, runs) in sizes {
         let params = SurfelizeParams { density: SurfelDensity::Count(count), ..SurfelizeParams::default() };
@@ -236,4 +441,5 @@ fn main() {
         (k - c) * 1e3,
         bytes as f64 / (k - c).max(1e-9) / 1e9
     );
+    gather_bench(quick);
 }

@@ -77,24 +77,22 @@ impl GatherStats {
     }
 }
 
-/// Gathers the indirect light arriving at `position` with unit `normal` into `mb`
-/// (which must have `layout`'s resolution) and integrates it.
 /// What a visit of one node reads, in one cache line.
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C, align(64))]
-struct NodeRecord {
-    center: Vec3,
-    radius: f32,
+pub(crate) struct NodeRecord {
+    pub center: Vec3,
+    pub radius: f32,
     /// Unit mean normal (the cone's axis).
-    axis: Vec3,
-    cone_cos: f32,
+    pub axis: Vec3,
+    pub cone_cos: f32,
     /// Area-weighted mean radiance, used when the cluster is flat.
-    mean_radiance: Rgb,
-    area: f32,
+    pub mean_radiance: Rgb,
+    pub area: f32,
     /// Nodes in the subtree; 1 for a leaf.
-    size: u32,
-    first: u32,
-    count: u32,
+    pub size: u32,
+    pub first: u32,
+    pub count: u32,
 }
 
 const _: () = assert!(std::mem::size_of::<NodeRecord>() == 64);
@@ -102,7 +100,7 @@ const _: () = assert!(std::mem::size_of::<NodeRecord>() == 64);
 /// One surfel as a splat reads it.
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C)]
-struct SurfelRecord {
+pub(crate) struct SurfelRecord {
     position: Vec3,
     radius: f32,
     normal: Vec3,
@@ -113,7 +111,7 @@ struct SurfelRecord {
 /// fields a visit reads, side by side, and the normalised cone axes.
 pub struct GatherTree<'a> {
     view: TreeView<'a>,
-    nodes: Vec<NodeRecord>,
+    pub(crate) nodes: Vec<NodeRecord>,
     surfels: Vec<SurfelRecord>,
 }
 
@@ -152,8 +150,20 @@ impl<'a> GatherTree<'a> {
     pub fn view(&self) -> &TreeView<'a> {
         &self.view
     }
+
+    #[inline]
+    pub(crate) fn surfel(&self, s: usize) -> &SurfelRecord {
+        &self.surfels[s]
+    }
+
+    #[inline]
+    pub(crate) fn surfel_position(&self, s: usize) -> Vec3 {
+        self.surfels[s].position
+    }
 }
 
+/// Gathers the indirect light arriving at `position` with unit `normal` into `mb`
+/// (which must have `layout`'s resolution) and integrates it.
 pub fn gather(
     tree: &GatherTree<'_>,
     layout: &Layout,
@@ -164,17 +174,32 @@ pub fn gather(
     stats: &mut GatherStats,
 ) -> Integral {
     mb.reset(position, normal);
+    traverse(tree, layout, mb, &[0], params, stats);
+    mb.integrate(layout)
+}
+
+/// Splats the subtrees under `roots` (visited in that order) into `mb`, as seen from its
+/// receiver (`mb`'s origin and normal); counts one receiver in `stats`.
+pub fn traverse(
+    tree: &GatherTree<'_>,
+    layout: &Layout,
+    mb: &mut Microbuffer,
+    roots: &[u32],
+    params: &GatherParams,
+    stats: &mut GatherStats,
+) {
+    let (position, normal) = (mb.origin(), mb.normal());
     let nodes = &tree.nodes;
+    stats.receivers += 1;
     if nodes.is_empty() {
-        stats.receivers += 1;
-        return mb.integrate(layout);
+        return;
     }
     let sigma_over_pi = params.max_solid_angle / PI;
     let mut visited = 0u64;
     // Nearest first: a stack where each node's children go on far to near.
     let mut stack = std::mem::take(&mut mb.stack);
     stack.clear();
-    stack.push(0u32);
+    stack.extend(roots.iter().rev());
     let mut children: [(f32, u32); 8] = [(0.0, 0); 8];
     while let Some(node) = stack.pop() {
         let i = node as usize;
@@ -202,35 +227,45 @@ pub fn gather(
             }
             continue;
         }
-        // Children far to near by squared centre distance (insertion sort of ≤ 8).
-        let end = i + n_i.size as usize;
-        let mut c = i + 1;
-        let mut n = 0;
-        while c < end && n < children.len() {
-            let key = (nodes[c].center - position).length_squared();
-            let mut k = n;
-            while k > 0 && children[k - 1].0 < key {
-                children[k] = children[k - 1];
-                k -= 1;
-            }
-            children[k] = (key, c as u32);
-            n += 1;
-            c += nodes[c].size.max(1) as usize;
-        }
-        stack.extend(children[..n].iter().map(|c| c.1));
+        push_children(nodes, i, position, &mut children, &mut stack);
     }
     mb.stack = stack;
-    stats.receivers += 1;
     stats.nodes_visited += visited;
     stats.max_nodes_visited = stats.max_nodes_visited.max(visited);
-    mb.integrate(layout)
+}
+
+/// Pushes node `i`'s children far to near from `from` (by squared centre distance;
+/// insertion sort of at most 8), so that the nearest is popped first.
+#[inline]
+pub(crate) fn push_children(
+    nodes: &[NodeRecord],
+    i: usize,
+    from: Vec3,
+    children: &mut [(f32, u32); 8],
+    stack: &mut Vec<u32>,
+) {
+    let end = i + nodes[i].size as usize;
+    let mut c = i + 1;
+    let mut n = 0;
+    while c < end && n < children.len() {
+        let key = (nodes[c].center - from).length_squared();
+        let mut k = n;
+        while k > 0 && children[k - 1].0 < key {
+            children[k] = children[k - 1];
+            k -= 1;
+        }
+        children[k] = (key, c as u32);
+        n += 1;
+        c += nodes[c].size.max(1) as usize;
+    }
+    stack.extend(children[..n].iter().map(|c| c.1));
 }
 
 /// Whether every surfel below the node faces away from the receiver: the angle between
 /// the cone's axis and the direction to the receiver (−v) exceeds π/2 + θc + β, β the
 /// sphere's angular radius.
 #[inline]
-fn back_facing(n: &NodeRecord, v: Vec3, d2: f32) -> bool {
+pub(crate) fn back_facing(n: &NodeRecord, v: Vec3, d2: f32) -> bool {
     let cos_c = n.cone_cos;
     if cos_c <= 0.0 {
         return false;
@@ -251,7 +286,7 @@ fn back_facing(n: &NodeRecord, v: Vec3, d2: f32) -> bool {
 }
 
 #[inline]
-fn splat_cluster(
+pub(crate) fn splat_cluster(
     tree: &GatherTree<'_>,
     layout: &Layout,
     mb: &mut Microbuffer,
@@ -287,13 +322,13 @@ fn splat_cluster(
     let d = d2 * inv_d;
     // How far the cluster's neighbours may lie off its plane: its spread of normals.
     let spread = (1.0 - n.cone_cos * n.cone_cos).max(0.0).sqrt();
-    let surface = SplatSurface { point: local * d, normal: mb.to_local(n.axis), tolerance: n.radius * (spread + 0.1) };
+    let surface = SplatSurface { point: v, normal: n.axis, tolerance: n.radius * (spread + 0.1) };
     mb.splat_square(layout, local, d, omega, radiance, &surface);
     stats.cluster_splats += 1;
 }
 
 #[inline]
-fn splat_surfel(
+pub(crate) fn splat_surfel(
     s: &SurfelRecord,
     layout: &Layout,
     mb: &mut Microbuffer,
@@ -323,7 +358,7 @@ fn splat_surfel(
         return;
     }
     let d = d2 * inv_d;
-    let surface = SplatSurface { point: local * d, normal: mb.to_local(s.normal), tolerance: 0.5 * r };
+    let surface = SplatSurface { point: v, normal: s.normal, tolerance: 0.5 * r };
     mb.splat_square(layout, local, d, solid_angle, s.radiance, &surface);
     stats.disk_splats += 1;
 }

@@ -15,6 +15,7 @@ pub mod bounds;
 pub mod bsdf;
 pub mod camera;
 pub mod direct_light;
+pub mod factorized;
 pub mod gather;
 pub mod light;
 pub mod material;

@@ -205,8 +205,37 @@ pub struct Microbuffer {
     origin: Vec3,
 }
 
-/// The surface a splat lies on, in the receiver's frame: a point of it (the splat's
-/// centre), its unit normal, and how far a neighbouring splat of the same surface may be
+/// The far field of a receiver cluster: both hemispheres of directions around its
+/// centre (world +z and −z), each an R×R microbuffer, into which the nodes far from
+/// every receiver of the cluster are splatted once ([`crate::factorized`]).
+#[derive(Clone, Debug)]
+pub struct SphereBuffer {
+    pub halves: [Microbuffer; 2],
+}
+
+impl SphereBuffer {
+    pub fn new(res: usize) -> Self {
+        SphereBuffer { halves: [Microbuffer::new(res), Microbuffer::new(res)] }
+    }
+
+    pub fn reset(&mut self, centre: Vec3) {
+        self.halves[0].reset(centre, Vec3::Z);
+        self.halves[1].reset(centre, -Vec3::Z);
+    }
+
+    pub fn centre(&self) -> Vec3 {
+        self.halves[0].origin
+    }
+
+    /// The half whose hemisphere holds world direction `v` from the centre.
+    #[inline]
+    pub fn half_for(&mut self, v: Vec3) -> &mut Microbuffer {
+        &mut self.halves[usize::from(v.z < 0.0)]
+    }
+}
+
+/// The surface a splat lies on, in world axes: a point of it (the splat's centre, as an
+/// offset from the buffer's origin), its unit normal, and how far a neighbouring splat of the same surface may be
 /// off its plane (curvature, a cluster's spread).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SplatSurface {
@@ -267,6 +296,44 @@ impl Microbuffer {
     #[inline]
     pub fn to_local(&self, v: Vec3) -> Vec3 {
         Vec3::new(v.dot(self.frame[0]), v.dot(self.frame[1]), v.dot(self.frame[2]))
+    }
+
+    /// Receiver frame → world vector.
+    #[inline]
+    pub fn to_world(&self, v: Vec3) -> Vec3 {
+        v.x * self.frame[0] + v.y * self.frame[1] + v.z * self.frame[2]
+    }
+
+    /// Resets the buffer for a receiver at `origin` with unit `normal` and fills it with
+    /// what `shared` holds in each texel's direction: the far field a receiver cluster
+    /// shares ([`SphereBuffer`]), seen from a receiver near its centre. Each texel takes
+    /// the shared texel its centre direction falls in (both maps have texels of 2π/R² sr,
+    /// so a texel's energy carries over); depths shift by the offset along the direction.
+    pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
+        let (t, b) = orthonormal_basis(normal);
+        self.frame = [t, b, normal];
+        self.origin = origin;
+        let res = self.res as f32;
+        let offset = origin - shared.centre();
+        for t in 0..layout.direction.len() {
+            let world = self.to_world(layout.direction[t]);
+            let half = &shared.halves[usize::from(world.z < 0.0)];
+            let uv = hemisphere_to_square(half.to_local(world)) * res;
+            let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
+            let s = j * self.res + i;
+            self.occlusion[t] = half.occlusion[s];
+            self.behind_cover[t] = half.behind_cover[s];
+            self.radiance[t] = half.radiance[s];
+            self.coverage[t] = half.coverage[s];
+            self.behind[t] = half.behind[s];
+            if half.occlusion[s] == 0.0 {
+                self.depth[t] = f32::INFINITY;
+                continue;
+            }
+            let f = &half.front[s];
+            self.depth[t] = half.depth[s] - offset.dot(world);
+            self.front[t] = SplatSurface { point: f.point - offset, ..*f };
+        }
     }
 
     /// Texel `t`'s energy: the nearest surface's splats with their exact coverages, and
@@ -399,7 +466,7 @@ impl Microbuffer {
         let axis = if dist > 0.0 { local_c / dist } else { Vec3::Z };
         let denom_sign = local_n.dot(local_c);
         let spacing = 0.5 * layout.texel_solid_angle.sqrt();
-        let surface = SplatSurface { point: local_c, normal: local_n, tolerance: 0.5 * radius };
+        let surface = SplatSurface { point: rel, normal, tolerance: 0.5 * radius };
         let mut tested = 0;
         for t in 0..layout.direction.len() {
             let d = layout.direction[t];

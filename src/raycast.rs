@@ -217,6 +217,12 @@ impl<'a> RayCaster<'a> {
         self.tris
     }
 
+    /// Half the diagonal of the scene's bounding box (0 for an empty scene).
+    pub fn scene_radius(&self) -> f32 {
+        let b = &self.bvh.total_aabb;
+        if b.min.x > b.max.x { 0.0 } else { 0.5 * Vec3::from(b.max - b.min).length() }
+    }
+
     /// The closest hit along `origin + t·dir` for t in (0, tmax); `dir` need not be unit.
     pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
         if self.bvh.nodes.is_empty() {

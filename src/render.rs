@@ -20,9 +20,10 @@
 use crate::Rgb;
 use crate::camera::{Camera, Filter, sample_position};
 use crate::direct_light::{self, LightSet, Receiver, SampleCounts, Scratch};
+use crate::factorized::{self, FactorParams, FactorStats, ReceiverPoint};
 use crate::gather::{self, GatherParams, GatherStats, GatherTree};
 use crate::material::{Material, MaterialKind};
-use crate::microbuffer::{Layout, Microbuffer};
+use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
 use crate::progress::Progress;
 use crate::raycast::RayCaster;
 use crate::rng::Pcg32;
@@ -38,6 +39,8 @@ pub struct RenderParams {
     /// Shadow rays per light per sample.
     pub light: SampleCounts,
     pub gather: GatherParams,
+    /// Factorized gathering ([`crate::factorized`]); `None` gathers every receiver alone.
+    pub factorized: Option<FactorParams>,
     pub seed: u64,
 }
 
@@ -48,6 +51,7 @@ impl Default for RenderParams {
             filter: Filter::Box,
             light: SampleCounts { light: 4, sky: 16 },
             gather: GatherParams::default(),
+            factorized: None,
             seed: 1,
         }
     }
@@ -84,6 +88,7 @@ pub struct Frame {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RenderStats {
     pub gather: GatherStats,
+    pub factorized: FactorStats,
     pub samples: u64,
     pub shadow_rays: u64,
     /// Seconds of thread time spent gathering, and in the rest of shading.
@@ -94,6 +99,7 @@ pub struct RenderStats {
 impl RenderStats {
     fn add(&mut self, o: &RenderStats) {
         self.gather.add(&o.gather);
+        self.factorized.add(&o.factorized);
         self.samples += o.samples;
         self.shadow_rays += o.shadow_rays;
         self.gather_thread_s += o.gather_thread_s;
@@ -113,21 +119,28 @@ struct Pixel {
     ao: f32,
 }
 
-/// A receiver already gathered in this pixel.
+/// One camera sample after primary visibility and direct light, waiting for its
+/// receiver's indirect light.
 #[derive(Clone, Copy)]
-struct Gathered {
-    position: Vec3,
-    normal: Vec3,
-    irradiance: Rgb,
-    ao: f32,
+struct PendingSample {
+    /// Index of its pixel in the tile.
+    pixel: u32,
+    albedo: Rgb,
+    /// Index into the tile's receivers.
+    receiver: u32,
 }
 
 struct Worker {
     layout: Layout,
     mb: Microbuffer,
+    shared: SphereBuffer,
+    frontier: Vec<u32>,
     scratch: Scratch,
     arrivals: Vec<direct_light::Arrival>,
-    gathered: Vec<Gathered>,
+    receivers: Vec<ReceiverPoint>,
+    pending: Vec<PendingSample>,
+    results: Vec<Integral>,
+    cluster_results: Vec<Integral>,
     stats: RenderStats,
 }
 
@@ -137,9 +150,14 @@ impl Worker {
         Worker {
             layout: Layout::new(res),
             mb: Microbuffer::new(res),
+            shared: SphereBuffer::new(res),
+            frontier: Vec::new(),
             scratch: Scratch::default(),
             arrivals: Vec::new(),
-            gathered: Vec::new(),
+            receivers: Vec::new(),
+            pending: Vec::new(),
+            results: Vec::new(),
+            cluster_results: Vec::new(),
             stats: RenderStats::default(),
         }
     }
@@ -171,28 +189,10 @@ pub fn render(
         .map_init(
             || Worker::new(params),
             |worker, &(tx, ty)| {
-                let before = worker.stats;
-                let mut pixels = Vec::with_capacity((TILE * TILE) as usize);
-                for y in ty * TILE..((ty + 1) * TILE).min(h) {
-                    for x in tx * TILE..((tx + 1) * TILE).min(w) {
-                        pixels.push(shade_pixel(scene, camera, params, worker, x, y));
-                    }
-                }
+                let (x0, y0) = (tx * TILE, ty * TILE);
+                let pixels = render_tile(scene, camera, params, worker, x0, y0, (x0 + TILE).min(w), (y0 + TILE).min(h));
                 progress.advance(pixels.len() as u64);
-                let mut delta = worker.stats;
-                delta.gather = GatherStats {
-                    receivers: delta.gather.receivers - before.gather.receivers,
-                    nodes_visited: delta.gather.nodes_visited - before.gather.nodes_visited,
-                    max_nodes_visited: delta.gather.max_nodes_visited,
-                    cluster_splats: delta.gather.cluster_splats - before.gather.cluster_splats,
-                    disk_splats: delta.gather.disk_splats - before.gather.disk_splats,
-                    exact_disks: delta.gather.exact_disks - before.gather.exact_disks,
-                };
-                delta.samples -= before.samples;
-                delta.shadow_rays -= before.shadow_rays;
-                delta.gather_thread_s -= before.gather_thread_s;
-                delta.shade_thread_s -= before.shade_thread_s;
-                (pixels, delta)
+                (pixels, std::mem::take(&mut worker.stats))
             },
         )
         .collect();
@@ -231,105 +231,162 @@ pub fn render(
     (f, stats)
 }
 
-fn shade_pixel(scene: &SceneRefs<'_>, camera: &Camera, params: &RenderParams, w: &mut Worker, x: u32, y: u32) -> Pixel {
+/// Renders the pixels [x0, x1) × [y0, y1), row-major: every sample's primary hit and
+/// direct light first, then the indirect light of the tile's receivers (alone, or in
+/// clusters when factorized), then the layers.
+#[allow(clippy::too_many_arguments)]
+fn render_tile(
+    scene: &SceneRefs<'_>,
+    camera: &Camera,
+    params: &RenderParams,
+    w: &mut Worker,
+    x0: u32,
+    y0: u32,
+    x1: u32,
+    y1: u32,
+) -> Vec<Pixel> {
     let started = Instant::now();
-    let mut gather_s = 0.0;
-    let mut rng = Pcg32::for_item(params.seed, &[u64::from(x), u64::from(y)]);
-    let shift = Vec2::new(rng.next_f32(), rng.next_f32());
-    w.gathered.clear();
-    let mut sum = Pixel::default();
+    w.receivers.clear();
+    w.pending.clear();
+    let mut pixels = vec![Pixel::default(); ((x1 - x0) * (y1 - y0)) as usize];
     let spp = params.spp.max(1);
-    for k in 0..spp {
-        let pos = sample_position(params.filter, x, y, k, shift, &mut rng);
-        let dir = camera.direction(pos.x, pos.y);
-        w.stats.samples += 1;
-        let Some(hit) = scene.caster.surface_hit(camera.eye, dir) else {
-            sum.beauty += scene.lights.sky;
-            sum.direct += scene.lights.sky;
-            sum.ao += 1.0;
-            continue;
-        };
-        let material = &scene.materials[hit.material as usize];
-        sum.depth += camera.depth(hit.position);
-        sum.normal += hit.shading;
-        if !hit.front && !material.two_sided {
-            // One-sided surface seen from behind: black, and closed.
-            continue;
-        }
-        let albedo = diffuse_albedo(material);
-        sum.albedo += albedo;
-        let emitted = if material.is_emissive() { material.emission } else { Rgb::ZERO };
-        let receiver = Receiver { position: hit.position, normal: hit.shading, geometric: hit.geometric };
-        let rays_before = w.scratch.shadow_rays;
-        w.arrivals.clear();
-        let e_direct = if albedo.max_element() > 0.0 {
-            direct_light::irradiance(
-                scene.caster,
-                scene.lights,
-                &receiver,
-                params.light,
-                &mut rng,
-                &mut w.scratch,
-                &mut w.arrivals,
-            )
-        } else {
-            Rgb::ZERO
-        };
-        w.stats.shadow_rays += w.scratch.shadow_rays - rays_before;
-        let (e_indirect, ao) = match scene.tree {
-            Some(tree) => {
-                // A pixel's footprint on the surface, stretched by the incidence.
+    let mut index = 0u32;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let px = &mut pixels[index as usize];
+            let mut rng = Pcg32::for_item(params.seed, &[u64::from(x), u64::from(y)]);
+            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let pixel_first = w.receivers.len() as u32;
+            for k in 0..spp {
+                let pos = sample_position(params.filter, x, y, k, shift, &mut rng);
+                let dir = camera.direction(pos.x, pos.y);
+                w.stats.samples += 1;
+                let Some(hit) = scene.caster.surface_hit(camera.eye, dir) else {
+                    px.beauty += scene.lights.sky;
+                    px.direct += scene.lights.sky;
+                    px.ao += 1.0;
+                    continue;
+                };
+                let material = &scene.materials[hit.material as usize];
+                px.depth += camera.depth(hit.position);
+                px.normal += hit.shading;
+                if !hit.front && !material.two_sided {
+                    // One-sided surface seen from behind: black, and closed.
+                    continue;
+                }
+                let albedo = diffuse_albedo(material);
+                px.albedo += albedo;
+                let emitted = if material.is_emissive() { material.emission } else { Rgb::ZERO };
+                let receiver = Receiver { position: hit.position, normal: hit.shading, geometric: hit.geometric };
+                let rays_before = w.scratch.shadow_rays;
+                w.arrivals.clear();
+                let e_direct = if albedo.max_element() > 0.0 {
+                    direct_light::irradiance(
+                        scene.caster,
+                        scene.lights,
+                        &receiver,
+                        params.light,
+                        &mut rng,
+                        &mut w.scratch,
+                        &mut w.arrivals,
+                    )
+                } else {
+                    Rgb::ZERO
+                };
+                w.stats.shadow_rays += w.scratch.shadow_rays - rays_before;
+                let direct = emitted + albedo * e_direct / PI;
+                px.direct += direct;
+                px.beauty += direct;
+                if scene.tree.is_none() {
+                    px.ao += 1.0;
+                    continue;
+                }
+                // Gathering is the expensive part: a later sample of the pixel on the same
+                // surface (normals within 18°, within 1.5 pixel footprints, stretched by
+                // the incidence) reuses an earlier sample's receiver.
                 let incidence = hit.shading.dot(-dir).abs().max(0.1);
                 let footprint = 1.5 * hit.t * camera.pixel_angle() / incidence;
-                let reuse = w.gathered.iter().find(|g| {
+                let reuse = (pixel_first..w.receivers.len() as u32).find(|&r| {
+                    let g = &w.receivers[r as usize];
                     g.normal.dot(hit.shading) > 0.95
                         && g.position.distance_squared(hit.position) < footprint * footprint
                 });
-                match reuse {
-                    Some(g) => (g.irradiance, g.ao),
-                    None => {
-                        let t0 = Instant::now();
-                        let i = gather::gather(
-                            tree,
-                            &w.layout,
-                            &mut w.mb,
-                            hit.position,
-                            hit.shading,
-                            &params.gather,
-                            &mut w.stats.gather,
-                        );
-                        gather_s += t0.elapsed().as_secs_f64();
-                        w.gathered.push(Gathered {
-                            position: hit.position,
-                            normal: hit.shading,
-                            irradiance: i.irradiance,
-                            ao: i.ambient,
-                        });
-                        (i.irradiance, i.ambient)
-                    }
-                }
+                let receiver = reuse.unwrap_or_else(|| {
+                    w.receivers.push(ReceiverPoint { position: hit.position, normal: hit.shading, view_distance: 0.0 });
+                    w.receivers.len() as u32 - 1
+                });
+                w.pending.push(PendingSample { pixel: index, albedo, receiver });
             }
-            None => (Rgb::ZERO, 1.0),
-        };
-        let direct = emitted + albedo * e_direct / PI;
-        let indirect = albedo * e_indirect / PI;
-        sum.direct += direct;
-        sum.indirect += indirect;
-        sum.beauty += direct + indirect;
-        sum.ao += ao;
+            index += 1;
+        }
+    }
+
+    let gather_started = Instant::now();
+    if let Some(tree) = scene.tree {
+        gather_receivers(scene, tree, params, w);
+    }
+    let gather_s = gather_started.elapsed().as_secs_f64();
+    for p in &w.pending {
+        let i = &w.results[p.receiver as usize];
+        let px = &mut pixels[p.pixel as usize];
+        let indirect = p.albedo * i.irradiance / PI;
+        px.indirect += indirect;
+        px.beauty += indirect;
+        px.ao += i.ambient;
     }
     let inv = 1.0 / spp as f32;
-    let n = sum.normal.normalize_or_zero();
+    for px in &mut pixels {
+        *px = Pixel {
+            beauty: px.beauty * inv,
+            direct: px.direct * inv,
+            indirect: px.indirect * inv,
+            albedo: px.albedo * inv,
+            normal: px.normal.normalize_or_zero(),
+            depth: px.depth * inv,
+            ao: px.ao * inv,
+        };
+    }
     w.stats.gather_thread_s += gather_s;
     w.stats.shade_thread_s += started.elapsed().as_secs_f64() - gather_s;
-    Pixel {
-        beauty: sum.beauty * inv,
-        direct: sum.direct * inv,
-        indirect: sum.indirect * inv,
-        albedo: sum.albedo * inv,
-        normal: n,
-        depth: sum.depth * inv,
-        ao: sum.ao * inv,
+    pixels
+}
+
+/// Gathers every receiver of the tile into `w.results` (indexed like `w.receivers`).
+fn gather_receivers(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderParams, w: &mut Worker) {
+    let n = w.receivers.len();
+    w.results.clear();
+    w.results.resize(n, Integral::default());
+    let Some(factor) = params.factorized else {
+        for (p, out) in w.receivers.iter().zip(w.results.iter_mut()) {
+            *out =
+                gather::gather(tree, &w.layout, &mut w.mb, p.position, p.normal, &params.gather, &mut w.stats.gather);
+        }
+        return;
+    };
+    // The distance of what each receiver sees, along its normal (the similarity scale).
+    let cap = scene.caster.scene_radius() * 2.0;
+    for p in &mut w.receivers {
+        let origin = crate::raycast::offset_ray_origin(p.position, p.normal);
+        p.view_distance = scene.caster.closest_hit(origin, p.normal, cap).map_or(cap, |h| h.t);
+    }
+    for members in factorized::cluster_receivers(&w.receivers, &factor) {
+        factorized::gather_cluster(
+            tree,
+            &w.layout,
+            &mut w.shared,
+            &mut w.mb,
+            &mut w.frontier,
+            &w.receivers,
+            &members,
+            &params.gather,
+            &factor,
+            &mut w.stats.gather,
+            &mut w.stats.factorized,
+            &mut w.cluster_results,
+        );
+        for (&m, i) in members.iter().zip(&w.cluster_results) {
+            w.results[m as usize] = *i;
+        }
     }
 }
 

@@ -86,6 +86,43 @@ fn renders_every_layer_finite_and_the_same_bytes_whatever_the_thread_count() {
 }
 
 #[test]
+fn factorized_gather_is_deterministic_close_to_per_receiver_and_reports_its_clusters() {
+    let d = tempfile::tempdir().unwrap();
+    small_cornell(d.path(), 3000);
+    bake(d.path());
+    let render = |out: &str, extra: &[&str]| {
+        std::fs::create_dir_all(d.path().join(out)).unwrap();
+        let mut args = vec!["out", "--shots", "scene/shots.toml", "--shot", "small", "-q", "-o", out];
+        args.extend_from_slice(extra);
+        let r = run("gather", &args, d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        image_io::read_exr(&d.path().join(out).join("small.exr")).unwrap()
+    };
+    let alone = render("alone", &["--per-receiver"]);
+    let shared1 = render("f1", &["--factorized", "0.1", "--threads", "1"]);
+    let _ = render("f2", &["--factorized", "0.1", "--threads", "2"]);
+    let bytes = |o: &str| std::fs::read(d.path().join(o).join("small.exr")).unwrap();
+    assert!(bytes("f1") == bytes("f2"), "factorized output differs between 1 and 2 threads");
+    // Sharing the far field moves each shared splat by at most ε radians: the indirect
+    // layer's mean stays within a few percent of per-receiver gathering.
+    let mean = |img: &image_io::ChannelImage| {
+        let v = img.channel("indirect.G").unwrap();
+        v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64
+    };
+    let (a, f) = (mean(&alone), mean(&shared1));
+    assert!(a > 0.0 && ((f - a) / a).abs() < 0.05, "indirect mean per receiver {a}, factorized {f}");
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("f1/small.stats.json")).unwrap()).unwrap();
+    let fs = &stats["factorized"];
+    assert!(fs["clusters"].as_u64().unwrap() > 0, "{stats}");
+    assert!(fs["receivers_per_cluster"].as_f64().unwrap() > 1.0, "{stats}");
+    assert!(fs["shared_splats"].as_u64().unwrap() > 0, "{stats}");
+    let r = run("gather", &["out", "--shots", "scene/shots.toml", "--factorized", "2", "-q"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains("--factorized"), "{}", r.stderr);
+}
+
+#[test]
 fn writes_the_microbuffer_a_pixel_sees() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 2000);

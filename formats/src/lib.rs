@@ -19,6 +19,7 @@ pub mod direct_archive;
 pub mod fingerprint;
 pub mod image_io;
 pub mod inspect;
+pub mod mitsuba_export;
 pub mod obj;
 pub mod ply;
 pub mod scene_archive;

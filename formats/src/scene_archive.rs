@@ -25,7 +25,7 @@ use pbgi::material::Material;
 use pbgi::scene::{Scene, Triangles};
 use std::path::Path;
 
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 
 #[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
 pub struct SceneInfo {
@@ -62,6 +62,8 @@ pub struct StoredGatherSettings {
     pub near_field: f32,
     pub light_samples: u32,
     pub sky_samples: u32,
+    /// Factorized gathering's parallax tolerance; 0 gathers every receiver alone.
+    pub factorized: f32,
 }
 
 impl StoredGatherSettings {
@@ -72,6 +74,7 @@ impl StoredGatherSettings {
             near_field: g.params.near_field,
             light_samples: g.light_samples,
             sky_samples: g.sky_samples,
+            factorized: g.factorized.unwrap_or(0.0),
         }
     }
 
@@ -84,6 +87,7 @@ impl StoredGatherSettings {
             },
             light_samples: self.light_samples,
             sky_samples: self.sky_samples,
+            factorized: (self.factorized > 0.0).then_some(self.factorized),
         }
     }
 }

@@ -66,12 +66,19 @@ pub struct GatherSettings {
     /// Shadow rays per polygonal light per pixel sample, and sky rays.
     pub light_samples: u32,
     pub sky_samples: u32,
+    /// Factorized gathering's parallax tolerance ε; `None` gathers every receiver alone.
+    pub factorized: Option<f32>,
 }
 
 impl Default for GatherSettings {
     fn default() -> Self {
         let r = pbgi::render::RenderParams::default();
-        GatherSettings { params: r.gather, light_samples: r.light.light, sky_samples: r.light.sky }
+        GatherSettings {
+            params: r.gather,
+            light_samples: r.light.light,
+            sky_samples: r.light.sky,
+            factorized: r.factorized.map(|f| f.parallax),
+        }
     }
 }
 
@@ -371,7 +378,10 @@ fn gather(t: &TableReader<'_, '_>) -> Result<GatherSettings, DescError> {
     if let Some(v) = t.u64_in("sky_samples", 0, 1 << 16)? {
         g.sky_samples = v as u32;
     }
-    t.finish(&["max_solid_angle", "resolution", "near_field", "light_samples", "sky_samples"])?;
+    if let Some(v) = t.f32_in("factorized", 0.0, 1.0)? {
+        g.factorized = (v > 0.0).then_some(v);
+    }
+    t.finish(&["max_solid_angle", "resolution", "near_field", "light_samples", "sky_samples", "factorized"])?;
     Ok(g)
 }
 

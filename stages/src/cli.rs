@@ -135,3 +135,20 @@ pub fn bytes(n: u64) -> String {
     }
     if u == 0 { format!("{n} B") } else { format!("{v:.1} {}", UNITS[u]) }
 }
+
+/// Parses a finite number within `[lo, hi]` (for clap's `value_parser`), naming the range
+/// when it is not.
+pub fn f32_in(s: &str, lo: f32, hi: f32) -> Result<f32, String> {
+    let v: f32 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() && (lo..=hi).contains(&v) { Ok(v) } else { Err(format!("{v} is outside [{lo}, {hi}]")) }
+}
+
+/// Parses a `--size W,H` image size (1 to 16384 pixels each way).
+pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let p = || -> Option<(u32, u32)> {
+        let (a, b) = s.split_once(',')?;
+        let (w, h) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+        (w > 0 && h > 0 && w <= 16384 && h <= 16384).then_some((w, h))
+    };
+    p().ok_or_else(|| anyhow::anyhow!("--size {s:?}: expected W,H in pixels, e.g. 256,256"))
+}

@@ -35,14 +35,21 @@ struct Args {
     #[arg(short, long)]
     out: Option<PathBuf>,
     /// Maximal solid angle (sr) under which a tree node is splatted as one cluster.
-    #[arg(long, value_name = "SR")]
+    #[arg(long, value_name = "SR", value_parser = |s: &str| cli::f32_in(s, 1e-6, 6.3))]
     max_solid_angle: Option<f32>,
     /// Microbuffer resolution R (R×R texels over the hemisphere).
     #[arg(long, value_name = "R", value_parser = clap::value_parser!(u32).range(2..=256))]
     resolution: Option<u32>,
     /// Disks subtending more than this (sr) are rasterised exactly.
-    #[arg(long, value_name = "SR")]
+    #[arg(long, value_name = "SR", value_parser = |s: &str| cli::f32_in(s, 0.0, 6.3))]
     near_field: Option<f32>,
+    /// Factorized gathering with this parallax tolerance ε (radians): receivers that see
+    /// alike share one traversal and one far-field microbuffer. Larger is faster.
+    #[arg(long, value_name = "EPS", conflicts_with = "per_receiver", value_parser = |s: &str| cli::f32_in(s, 1e-4, 1.0))]
+    factorized: Option<f32>,
+    /// Gather every receiver alone (overrides scene.toml's `factorized`).
+    #[arg(long)]
+    per_receiver: bool,
     /// Samples per pixel (overrides the shot's spp).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]
     spp: Option<u32>,
@@ -179,6 +186,17 @@ fn body(args: Args) -> anyhow::Result<()> {
             "nodes_visited_per_receiver": { "mean": g.nodes_visited as f64 / receivers, "max": g.max_nodes_visited },
             "splats": { "cluster": g.cluster_splats, "disk": g.disk_splats, "exact_disk": g.exact_disks, "total": g.splats() },
             "splats_per_second": splats_per_s,
+            "factorized": params.factorized.map(|f| json!({
+                "parallax": f.parallax,
+                "max_receivers": f.max_receivers,
+                "normal_cone_degrees": f.normal_cone_degrees,
+                "clusters": stats.factorized.clusters,
+                "receivers_per_cluster": stats.factorized.receivers as f64 / stats.factorized.clusters.max(1) as f64,
+                "cut_nodes_per_cluster": stats.factorized.cut_nodes as f64 / stats.factorized.clusters.max(1) as f64,
+                "shared_splats": stats.factorized.shared_splats,
+                "per_receiver_splats": g.splats(),
+                "frontier_nodes_per_cluster": stats.factorized.frontier_nodes as f64 / stats.factorized.clusters.max(1) as f64,
+            })),
             "primary_samples": stats.samples,
             "shadow_rays": stats.shadow_rays,
         });
@@ -220,6 +238,7 @@ fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderPa
         },
         light: pbgi::direct_light::SampleCounts { light: g.light_samples, sky: g.sky_samples },
         gather: g.params,
+        factorized: g.factorized.map(|parallax| pbgi::factorized::FactorParams { parallax, ..Default::default() }),
         seed: args.seed,
     };
     if let Some(v) = args.max_solid_angle {
@@ -230,6 +249,12 @@ fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderPa
     }
     if let Some(v) = args.near_field {
         p.gather.near_field = v;
+    }
+    if let Some(eps) = args.factorized {
+        p.factorized = Some(pbgi::factorized::FactorParams { parallax: eps, ..Default::default() });
+    }
+    if args.per_receiver {
+        p.factorized = None;
     }
     if let Some(v) = args.light_samples {
         p.light.light = v;

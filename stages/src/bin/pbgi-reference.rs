@@ -75,7 +75,7 @@ fn body(args: Args) -> anyhow::Result<()> {
     }
     let shots = ShotsDesc::load(&args.shots)?;
     let selected = shots.select(&args.only)?;
-    let size = args.size.as_deref().map(parse_size).transpose()?;
+    let size = args.size.as_deref().map(cli::parse_size).transpose()?;
     let scene = SceneArchive::open(&args.dir.join("scene.pbgi"), &args.read.open_options())?;
     let caster = scene.ray_caster();
     let lights = LightSet::collect(scene.triangles(), &scene.materials, &scene.lights);
@@ -128,15 +128,6 @@ fn body(args: Args) -> anyhow::Result<()> {
         ));
     }
     Ok(())
-}
-
-fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
-    let p = || -> Option<(u32, u32)> {
-        let (a, b) = s.split_once(',')?;
-        let (w, h) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
-        (w > 0 && h > 0 && w <= 16384 && h <= 16384).then_some((w, h))
-    };
-    p().with_context(|| format!("--size {s:?}: expected W,H in pixels, e.g. 256,256"))
 }
 
 fn layers(sums: &[PixelSum], w: u32, h: u32, spp: u32) -> ChannelImage {

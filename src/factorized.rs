@@ -1,0 +1,400 @@
+//! Factorized gathering: receivers that see the scene alike share one traversal of the
+//! tree and one microbuffer of their common far field (after Wang et al., "Factorized
+//! Point Based Global Illumination", EGSR 2013, §4–5: receiver clusters, a shared cut,
+//! per-receiver refinement of its near part).
+//!
+//! **Similarity.** Two receivers see the scene alike when their separation is small
+//! against the distance of what they see, and their normals agree. The distance is
+//! measured with one ray along each receiver's normal (`D`, capped at the scene's
+//! size). [`cluster_receivers`] splits a set of receivers (one image tile's) at the
+//! median of its widest position axis, or by normal when those spread more than
+//! [`FactorParams::normal_cone_degrees`], until every cluster has at most
+//! [`FactorParams::max_receivers`] members and a bounding radius ρ ≤ ε·min D, with ε
+//! the user's parallax tolerance.
+//!
+//! **Cluster cut.** The tree is walked once per cluster from its centre c, against its
+//! bounding sphere (radius ρ) and normal cone ([`cluster_cut`]). A node of centre p and
+//! radius r at distance d = |p − c|:
+//! - entirely below the horizon of every normal in the cone, or back-facing (its cone
+//!   test with the radius grown by ρ) for every receiver: skipped;
+//! - reaching into the cluster (d ≤ r + ρ): near for everyone, refined here (a leaf goes
+//!   to the frontier, to be splatted per receiver);
+//! - **parallax-safe** (ρ ≤ ε·(d − ρ): every receiver sees it within ε radians of the
+//!   centre's direction): shared. Splatted once into the cluster's [`SphereBuffer`]
+//!   (both hemispheres around c) as a cluster when it subtends less than the maximal
+//!   solid angle σ from the nearest receiver (r² < σ/π·(d − ρ)²); else refined here, a
+//!   leaf's surfels splatted one by one into the shared buffer;
+//! - otherwise, near for every receiver (r² ≥ σ/π·(d + ρ)²): refined here;
+//! - otherwise (far for some receivers, not others, and parallax-unsafe): put on the
+//!   frontier as it is.
+//!
+//! **Per receiver** ([`gather_cluster`]): the receiver's microbuffer starts as the shared
+//! far field resampled into its hemisphere ([`Microbuffer::import`]), then the frontier
+//! nodes are traversed for it exactly as [`gather::traverse`] does, splatting on top with
+//! the usual depth test, and the buffer is integrated with the receiver's cosine. The
+//! price of sharing: the far field is seen from c, not from the receiver, so each far
+//! splat's direction is off by up to ε radians and its solid angle by up to about 2ε
+//! (the receiver is nearer or farther by up to ρ). ε is the one setting that trades
+//! speed for error; `make report` sweeps it.
+
+use crate::gather::{self, GatherParams, GatherStats, GatherTree, NodeRecord};
+use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
+use glam::Vec3;
+use std::f32::consts::PI;
+
+/// Settings of factorized gathering.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FactorParams {
+    /// ε: how far (radians) a far splat's direction may be from where a receiver of the
+    /// cluster sees it; also the bound of cluster radius over viewing distance.
+    pub parallax: f32,
+    /// Largest cluster (internal; 32 amortises the cut without starving the threads).
+    pub max_receivers: usize,
+    /// Widest spread of normals within a cluster, in degrees (internal).
+    pub normal_cone_degrees: f32,
+}
+
+impl Default for FactorParams {
+    fn default() -> Self {
+        FactorParams { parallax: 0.05, max_receivers: 32, normal_cone_degrees: 30.0 }
+    }
+}
+
+/// Work counters of factorized gathering (on top of the per-receiver [`GatherStats`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FactorStats {
+    pub clusters: u64,
+    /// Receivers gathered through clusters.
+    pub receivers: u64,
+    /// Nodes visited by the cluster cuts, and splatted into shared buffers.
+    pub cut_nodes: u64,
+    pub shared_splats: u64,
+    /// Frontier nodes handed to the receivers (summed over clusters).
+    pub frontier_nodes: u64,
+}
+
+impl FactorStats {
+    pub fn add(&mut self, o: &FactorStats) {
+        self.clusters += o.clusters;
+        self.receivers += o.receivers;
+        self.cut_nodes += o.cut_nodes;
+        self.shared_splats += o.shared_splats;
+        self.frontier_nodes += o.frontier_nodes;
+    }
+}
+
+/// One receiver to gather for: position, unit normal, and the distance of what it sees.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReceiverPoint {
+    pub position: Vec3,
+    pub normal: Vec3,
+    pub view_distance: f32,
+}
+
+/// Bounds of a receiver cluster.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClusterBounds {
+    pub centre: Vec3,
+    pub radius: f32,
+    /// Unit mean normal and the cosine of the widest angle of a member's normal from it.
+    pub axis: Vec3,
+    pub cone_cos: f32,
+}
+
+impl ClusterBounds {
+    pub fn of(receivers: &[ReceiverPoint], members: &[u32]) -> Self {
+        let n = members.len().max(1) as f32;
+        let centre = members.iter().map(|&m| receivers[m as usize].position).sum::<Vec3>() / n;
+        let radius = members.iter().map(|&m| receivers[m as usize].position.distance(centre)).fold(0.0, f32::max);
+        let sum: Vec3 = members.iter().map(|&m| receivers[m as usize].normal).sum();
+        let axis = sum.normalize_or(Vec3::Z);
+        let cone_cos = members.iter().map(|&m| receivers[m as usize].normal.dot(axis)).fold(1.0, f32::min);
+        ClusterBounds { centre, radius, axis, cone_cos }
+    }
+}
+
+/// Splits `receivers` into clusters of alike receivers (module doc); returns each
+/// cluster's members. Deterministic: the order of `receivers` decides ties.
+pub fn cluster_receivers(receivers: &[ReceiverPoint], params: &FactorParams) -> Vec<Vec<u32>> {
+    let mut out = Vec::new();
+    let mut all: Vec<u32> = (0..receivers.len() as u32).collect();
+    let cone_cos = params.normal_cone_degrees.to_radians().cos();
+    split(receivers, &mut all, params, cone_cos, &mut out);
+    out
+}
+
+fn split(
+    receivers: &[ReceiverPoint],
+    members: &mut [u32],
+    params: &FactorParams,
+    cone_cos: f32,
+    out: &mut Vec<Vec<u32>>,
+) {
+    if members.is_empty() {
+        return;
+    }
+    let b = ClusterBounds::of(receivers, members);
+    let nearest = members.iter().map(|&m| receivers[m as usize].view_distance).fold(f32::INFINITY, f32::min);
+    let spread_ok = b.radius <= params.parallax * nearest;
+    let normals_ok = b.cone_cos >= cone_cos;
+    if members.len() == 1 || (members.len() <= params.max_receivers && spread_ok && normals_ok) {
+        out.push(members.to_vec());
+        return;
+    }
+    // The key to split on: normals when they disagree, else the widest position axis.
+    let key: Box<dyn Fn(&ReceiverPoint) -> f32> = if !normals_ok {
+        let widest = members
+            .iter()
+            .map(|&m| receivers[m as usize].normal)
+            .min_by(|a, c| a.dot(b.axis).total_cmp(&c.dot(b.axis)))
+            .unwrap_or(b.axis);
+        let direction = (widest - b.axis * widest.dot(b.axis)).normalize_or(Vec3::X);
+        Box::new(move |r: &ReceiverPoint| r.normal.dot(direction))
+    } else {
+        let (lo, hi) = members.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &m| {
+            let p = receivers[m as usize].position;
+            (lo.min(p), hi.max(p))
+        });
+        let axis = (hi - lo).max_position();
+        Box::new(move |r: &ReceiverPoint| r.position[axis])
+    };
+    let mid = members.len() / 2;
+    members.select_nth_unstable_by(mid, |&a, &c| {
+        key(&receivers[a as usize]).total_cmp(&key(&receivers[c as usize])).then(a.cmp(&c))
+    });
+    let (left, right) = members.split_at_mut(mid);
+    split(receivers, left, params, cone_cos, out);
+    split(receivers, right, params, cone_cos, out);
+}
+
+/// Walks the tree once for a cluster: splats what is far for all its receivers into
+/// `shared` (reset here) and leaves in `frontier` the nodes each receiver must refine.
+#[allow(clippy::too_many_arguments)]
+pub fn cluster_cut(
+    tree: &GatherTree<'_>,
+    layout: &Layout,
+    shared: &mut SphereBuffer,
+    bounds: &ClusterBounds,
+    params: &GatherParams,
+    factor: &FactorParams,
+    frontier: &mut Vec<u32>,
+    stats: &mut FactorStats,
+) {
+    shared.reset(bounds.centre);
+    frontier.clear();
+    let nodes = &tree.nodes;
+    if nodes.is_empty() {
+        return;
+    }
+    let (c, rho) = (bounds.centre, bounds.radius);
+    let sigma_over_pi = params.max_solid_angle / PI;
+    // |n − a| ≤ this for every member normal n: how far the horizon plane may tilt.
+    let chord = (2.0 * (1.0 - bounds.cone_cos)).max(0.0).sqrt();
+    let mut gather_stats = GatherStats::default();
+    let mut stack = vec![0u32];
+    let mut children: [(f32, u32); 8] = [(0.0, 0); 8];
+    while let Some(node) = stack.pop() {
+        let i = node as usize;
+        let n_i = &nodes[i];
+        stats.cut_nodes += 1;
+        let v = n_i.center - c;
+        let r = n_i.radius;
+        let d2 = v.length_squared();
+        let d = d2.sqrt();
+        // Below every member's horizon: v·n < −(r + ρ) for all n in the cone.
+        if v.dot(bounds.axis) + d * chord < -(r + rho) {
+            continue;
+        }
+        if d <= r + rho {
+            // Reaches into the cluster: near for everyone.
+            if n_i.size == 1 {
+                frontier.push(node);
+            } else {
+                gather::push_children(nodes, i, c, &mut children, &mut stack);
+            }
+            continue;
+        }
+        let grown = NodeRecord { radius: r + rho, ..*n_i };
+        if gather::back_facing(&grown, v, d2) {
+            continue;
+        }
+        let nearest = d - rho;
+        if rho <= factor.parallax * nearest {
+            // Every receiver sees it from (nearly) the centre's direction: shared, as one
+            // cluster if small enough from the nearest receiver, else refined here.
+            if r * r < sigma_over_pi * nearest * nearest {
+                gather::splat_cluster(tree, layout, shared.half_for(v), i, v, d2, &mut gather_stats);
+            } else if n_i.size == 1 {
+                for s in n_i.first..n_i.first + n_i.count {
+                    let sv = tree.surfel_position(s as usize) - c;
+                    gather::splat_surfel(
+                        tree.surfel(s as usize),
+                        layout,
+                        shared.half_for(sv),
+                        c,
+                        params,
+                        &mut gather_stats,
+                    );
+                }
+            } else {
+                gather::push_children(nodes, i, c, &mut children, &mut stack);
+            }
+            continue;
+        }
+        let farthest = d + rho;
+        if r * r >= sigma_over_pi * farthest * farthest && n_i.size > 1 {
+            gather::push_children(nodes, i, c, &mut children, &mut stack);
+        } else {
+            frontier.push(node);
+        }
+    }
+    stats.shared_splats += gather_stats.splats();
+    stats.frontier_nodes += frontier.len() as u64;
+}
+
+/// Gathers every member of one cluster: writes `out[k]` for `receivers[members[k]]`.
+#[allow(clippy::too_many_arguments)]
+pub fn gather_cluster(
+    tree: &GatherTree<'_>,
+    layout: &Layout,
+    shared: &mut SphereBuffer,
+    mb: &mut Microbuffer,
+    frontier: &mut Vec<u32>,
+    receivers: &[ReceiverPoint],
+    members: &[u32],
+    params: &GatherParams,
+    factor: &FactorParams,
+    stats: &mut GatherStats,
+    factor_stats: &mut FactorStats,
+    out: &mut Vec<Integral>,
+) {
+    out.clear();
+    let bounds = ClusterBounds::of(receivers, members);
+    cluster_cut(tree, layout, shared, &bounds, params, factor, frontier, factor_stats);
+    factor_stats.clusters += 1;
+    factor_stats.receivers += members.len() as u64;
+    for &m in members {
+        let r = &receivers[m as usize];
+        mb.import(layout, shared, r.position, r.normal);
+        gather::traverse(tree, layout, mb, frontier, params, stats);
+        out.push(mb.integrate(layout));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Rgb;
+    use crate::octree::{self, TreeParams};
+    use crate::progress::Silent;
+    use crate::surfelize::SurfelColumns;
+
+    /// A closed box [-1, 1]³ of inward-facing surfels, emitting `radiance(p)`.
+    fn room(spacing: f32, radiance: impl Fn(Vec3) -> Rgb) -> (SurfelColumns, Vec<Rgb>) {
+        let mut s = SurfelColumns::default();
+        let mut l = Vec::new();
+        let steps = (2.0 / spacing) as i32;
+        for axis in 0..3 {
+            for side in [-1.0f32, 1.0] {
+                for j in 0..steps {
+                    for i in 0..steps {
+                        let (u, v) = (-1.0 + (i as f32 + 0.5) * spacing, -1.0 + (j as f32 + 0.5) * spacing);
+                        let mut p = Vec3::ZERO;
+                        p[axis] = side;
+                        p[(axis + 1) % 3] = u;
+                        p[(axis + 2) % 3] = v;
+                        let mut n = Vec3::ZERO;
+                        n[axis] = -side;
+                        s.position.push(p);
+                        s.normal.push(n);
+                        s.radius.push(spacing / PI.sqrt());
+                        s.material.push(0);
+                        s.reflectance.push(Rgb::ONE);
+                        s.triangle.push(0);
+                        l.push(radiance(p));
+                    }
+                }
+            }
+        }
+        (s, l)
+    }
+
+    fn receivers_near(centre: Vec3, normal: Vec3, spread: f32, count: usize) -> Vec<ReceiverPoint> {
+        let (t, b) = crate::sampling::orthonormal_basis(normal);
+        (0..count)
+            .map(|k| {
+                let a = k as f32 * 2.399_963;
+                let r = spread * ((k as f32 + 0.5) / count as f32).sqrt();
+                ReceiverPoint { position: centre + r * (a.cos() * t + a.sin() * b), normal, view_distance: 1.0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn shared_far_field_matches_per_receiver_gather() {
+        // Receivers in the middle of a room lit unevenly (radiance varies over the walls).
+        let (s, l) = room(0.04, |p| Rgb::new(1.0 + p.x, 1.0 + 0.5 * p.y, 1.0 - 0.3 * p.z));
+        let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let gt = GatherTree::new(&view);
+        let params = GatherParams::default();
+        let layout = Layout::new(params.resolution);
+        let (mut mb, mut shared) = (Microbuffer::new(params.resolution), SphereBuffer::new(params.resolution));
+        let receivers = receivers_near(Vec3::new(0.1, -0.2, 0.0), Vec3::new(0.2, 0.1, 1.0).normalize(), 0.02, 24);
+        let members: Vec<u32> = (0..receivers.len() as u32).collect();
+        let factor = FactorParams::default();
+        let (mut gs, mut fs, mut out) = (GatherStats::default(), FactorStats::default(), Vec::new());
+        let mut frontier = Vec::new();
+        gather_cluster(
+            &gt,
+            &layout,
+            &mut shared,
+            &mut mb,
+            &mut frontier,
+            &receivers,
+            &members,
+            &params,
+            &factor,
+            &mut gs,
+            &mut fs,
+            &mut out,
+        );
+        assert!(fs.shared_splats > 100, "most of the room is shared: {fs:?}");
+        let mut worst = 0.0f32;
+        for (r, got) in receivers.iter().zip(&out) {
+            let want =
+                gather::gather(&gt, &layout, &mut mb, r.position, r.normal, &params, &mut GatherStats::default());
+            let e = ((got.irradiance - want.irradiance).abs() / want.irradiance).max_element();
+            worst = worst.max(e);
+            assert!((got.ambient - want.ambient).abs() < 0.02, "{} vs {}", got.ambient, want.ambient);
+        }
+        assert!(worst < 0.03, "worst relative difference {worst}");
+        // Sharing pays: the receivers visit fewer nodes than alone.
+        let mut alone = GatherStats::default();
+        for r in &receivers {
+            gather::gather(&gt, &layout, &mut mb, r.position, r.normal, &params, &mut alone);
+        }
+        assert!(gs.nodes_visited * 3 < alone.nodes_visited, "{} vs {}", gs.nodes_visited, alone.nodes_visited);
+    }
+
+    #[test]
+    fn clusters_are_bounded_in_size_spread_and_normals() {
+        let mut receivers = receivers_near(Vec3::ZERO, Vec3::Z, 0.5, 200);
+        receivers.extend(receivers_near(Vec3::new(0.0, 0.0, 0.3), Vec3::X, 0.01, 20));
+        let params = FactorParams::default();
+        let clusters = cluster_receivers(&receivers, &params);
+        let mut seen = vec![false; receivers.len()];
+        for c in &clusters {
+            let b = ClusterBounds::of(&receivers, c);
+            assert!(c.len() <= params.max_receivers);
+            assert!(c.len() == 1 || b.radius <= params.parallax * 1.0 + 1e-6, "{b:?}");
+            assert!(b.cone_cos >= params.normal_cone_degrees.to_radians().cos() - 1e-6);
+            for &m in c {
+                assert!(!seen[m as usize], "one cluster per receiver");
+                seen[m as usize] = true;
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+        assert_eq!(clusters, cluster_receivers(&receivers, &params), "deterministic");
+    }
+}

@@ -1,0 +1,547 @@
+//! `pbgi-report DIR --shots shots.toml --shot NAME --reference REF.exr`: error against run
+//! time. Sweeps gather's quality parameters (maximal solid angle × microbuffer resolution,
+//! for each `--variant` flag set) and the path tracer's spp on one shot, by running the
+//! sibling binaries `gather` and `pbgi-reference`; measures every image's error against a
+//! high-spp reference (beauty layer); writes `OUT/report.csv`, `OUT/report.md` and
+//! `OUT/report.svg` (log-log error against time) and prints the equal-error speed-up of
+//! PBGI over path tracing (`pbgi_stages::report` says how it is computed).
+//!
+//! Time is the wall clock of the whole child process (start, archive loading, render,
+//! EXR/PNG writing), the same for both methods; the render-only seconds from each
+//! renderer's own JSON are recorded beside it. Progress goes to stderr, the table to
+//! stdout.
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use pbgi::metrics;
+use pbgi_formats::image_io;
+use pbgi_formats::scene_archive::SceneArchive;
+use pbgi_formats::shots::{PixelFilter, ShotDesc, ShotsDesc};
+use pbgi_stages::cli::{self, CommonArgs, Ui};
+use pbgi_stages::report::{self, Errors, Method, Metric, Point, Variant};
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+use std::time::Instant;
+
+const STAGE: &str = "pbgi-report";
+
+/// Error against run time: gather's quality sweep and the path tracer's spp sweep.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Folder holding the bake (out/SCENE: scene.pbgi, tree.pbgi).
+    dir: PathBuf,
+    /// The shots file (scenes/SCENE/shots.toml).
+    #[arg(long)]
+    shots: PathBuf,
+    /// The shot to measure [default: the first in the file].
+    #[arg(long, value_name = "NAME")]
+    shot: Option<String>,
+    /// The converged reference [default: DIR/SHOT.ref.exr]. Used when its JSON beside it
+    /// records at least --ref-spp samples, path length --max-depth and the image size;
+    /// otherwise (or when missing) one is rendered into OUT and kept for the next run.
+    #[arg(long, value_name = "REF.exr")]
+    reference: Option<PathBuf>,
+    /// Fewest samples per pixel a usable reference has [default: 4096, 256 with --quick].
+    #[arg(long, value_name = "N")]
+    ref_spp: Option<u32>,
+    /// Path length of the path tracer (Mitsuba's max_depth; 3 = one indirect bounce, what
+    /// gather computes).
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
+    max_depth: i32,
+    /// Output folder [default: DIR/report].
+    #[arg(short, long)]
+    out: Option<PathBuf>,
+    /// gather's maximal solid angles (sr), comma-separated [default: 0.4,0.2,0.1,0.05,0.025].
+    #[arg(long, value_name = "SR,...")]
+    max_solid_angle: Option<String>,
+    /// gather's microbuffer resolutions, comma-separated [default: 8,16,32].
+    #[arg(long, value_name = "R,...")]
+    resolution: Option<String>,
+    /// gather's samples per pixel, comma-separated [default: the shot's].
+    #[arg(long, value_name = "N,...")]
+    gather_spp: Option<String>,
+    /// The path tracer's samples per pixel, comma-separated [default: 1,4,16,64,256].
+    #[arg(long, value_name = "N,...")]
+    pt_spp: Option<String>,
+    /// A gather flag set swept over the whole grid, `LABEL:--flag value ...` (split at
+    /// white space; repeatable) [default: `pbgi:`, gather as it is].
+    #[arg(long = "variant", value_name = "LABEL:FLAGS")]
+    variants: Vec<String>,
+    /// Render at this size instead of the shot's (keeps its field of view).
+    #[arg(long, value_name = "W,H")]
+    size: Option<String>,
+    /// A small smoke sweep: σ 0.4,0.1 × R 8,16, path tracer 1,4,16 spp, 128×128 unless
+    /// --size, reference 256 spp unless --ref-spp (explicit lists still win).
+    #[arg(long)]
+    quick: bool,
+    /// Error measure of the speed-up and the plot.
+    #[arg(long, default_value = "mean_relative", value_name = "mean_relative|rmse|relmse")]
+    metric: String,
+    /// First seed of the path tracer's runs (one more per run; the reference uses 1).
+    #[arg(long, default_value_t = 1000)]
+    seed: u64,
+    /// Run every point this many times and keep its fastest (noisy machines).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    repeat: u32,
+    /// Keep every point's EXR and PNG (under OUT/runs) instead of only its JSON.
+    #[arg(long)]
+    keep_images: bool,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    cli::run(STAGE, || body(args))
+}
+
+/// What the sweep measures, from the flags.
+struct Plan {
+    solid_angles: Vec<f64>,
+    resolutions: Vec<u32>,
+    gather_spp: Vec<u32>,
+    pt_spp: Vec<u32>,
+    variants: Vec<Variant>,
+    size: (u32, u32),
+    ref_spp: u32,
+    metric: Metric,
+}
+
+fn plan(args: &Args, shot: &ShotDesc) -> anyhow::Result<Plan> {
+    let list_f = |flag: &Option<String>, name: &str, full: &str, quick: &str| {
+        report::parse_list::<f64>(flag.as_deref().unwrap_or(if args.quick { quick } else { full }), name)
+    };
+    let list_u = |flag: &Option<String>, name: &str, full: &str, quick: &str| {
+        report::parse_list::<u32>(flag.as_deref().unwrap_or(if args.quick { quick } else { full }), name)
+    };
+    let solid_angles = list_f(&args.max_solid_angle, "--max-solid-angle", "0.4,0.2,0.1,0.05,0.025", "0.4,0.1")?;
+    let resolutions = list_u(&args.resolution, "--resolution", "8,16,32", "8,16")?;
+    if let Some(r) = resolutions.iter().find(|&&r| !(2..=256).contains(&r)) {
+        bail!("--resolution {r}: gather takes 2 to 256");
+    }
+    let shot_spp = shot.spp.to_string();
+    let gather_spp = list_u(&args.gather_spp, "--gather-spp", &shot_spp, &shot_spp)?;
+    let pt_spp = list_u(&args.pt_spp, "--pt-spp", "1,4,16,64,256", "1,4,16")?;
+    let mut variants = args.variants.iter().map(|v| report::parse_variant(v)).collect::<anyhow::Result<Vec<_>>>()?;
+    if variants.is_empty() {
+        variants.push(Variant { label: "pbgi".to_owned(), flags: Vec::new() });
+    }
+    for (i, v) in variants.iter().enumerate() {
+        if variants[..i].iter().any(|o| o.label == v.label) {
+            bail!("--variant {}: a second variant has that label", v.label);
+        }
+    }
+    let size = match &args.size {
+        Some(s) => cli::parse_size(s)?,
+        None if args.quick => (128, 128),
+        None => (shot.width, shot.height),
+    };
+    let ref_spp = args.ref_spp.unwrap_or(if args.quick { 256 } else { 4096 });
+    Ok(Plan { solid_angles, resolutions, gather_spp, pt_spp, variants, size, ref_spp, metric: args.metric.parse()? })
+}
+
+/// A shots file holding only `shot`, at `size`: both renderers read it, so gather (which
+/// has no size flag) and the path tracer render the same pixels.
+fn shots_toml(shot: &ShotDesc, (w, h): (u32, u32)) -> String {
+    let v = |x: glam::Vec3| format!("[{:?}, {:?}, {:?}]", x.x, x.y, x.z);
+    let filter = match shot.filter {
+        PixelFilter::Box => "box",
+        PixelFilter::Gaussian => "gaussian",
+    };
+    format!(
+        "# Written by pbgi-report: shot `{}` at {w}x{h}.\n[[shot]]\nname = \"{}\"\neye = {}\ntarget = {}\nup = {}\n\
+         fov = {:?}\nwidth = {w}\nheight = {h}\nspp = {}\nfilter = \"{filter}\"\n",
+        shot.name,
+        shot.name,
+        v(shot.eye),
+        v(shot.target),
+        v(shot.up),
+        shot.fov_degrees,
+        shot.spp
+    )
+}
+
+/// A sibling binary of this one (target/release/NAME).
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate this executable")?;
+    let dir = exe.parent().context("this executable has no folder")?;
+    let path = dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    if !path.is_file() {
+        bail!("{} not found: build it beside pbgi-report (cargo build --release --workspace)", path.display());
+    }
+    Ok(path)
+}
+
+/// Runs a child to completion; returns its wall-clock seconds.
+fn run_child(ui: &Ui, program: &Path, args: &[String]) -> anyhow::Result<f64> {
+    let line = format!("{} {}", program.display(), args.join(" "));
+    if ui.verbose > 1 {
+        eprintln!("{STAGE}: $ {line}");
+    }
+    let started = Instant::now();
+    let out = Command::new(program).args(args).output().with_context(|| format!("cannot run {}", program.display()))?;
+    let wall = started.elapsed().as_secs_f64();
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let tail: Vec<&str> = stderr.lines().rev().take(8).collect::<Vec<_>>().into_iter().rev().collect();
+        bail!("`{line}` failed ({}):\n{}", out.status, tail.join("\n"));
+    }
+    Ok(wall)
+}
+
+fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", path.display()))
+}
+
+fn json_f64(v: &serde_json::Value, path: &Path, keys: &[&str]) -> anyhow::Result<f64> {
+    keys.iter()
+        .try_fold(v, |v, k| v.get(k))
+        .and_then(serde_json::Value::as_f64)
+        .with_context(|| format!("{}: no number at {}", path.display(), keys.join(".")))
+}
+
+/// The beauty layer of an EXR and its size.
+fn beauty(path: &Path) -> anyhow::Result<(usize, usize, Vec<glam::Vec3>)> {
+    let img = image_io::read_exr(path)?;
+    let layer = if img.layers().iter().any(|l| l == "beauty") { "beauty" } else { "" };
+    let rgb = img.rgb(path, layer)?;
+    Ok((img.width, img.height, rgb))
+}
+
+struct Reference {
+    path: PathBuf,
+    rgb: Vec<glam::Vec3>,
+    /// What its JSON says ("4096 spp, seed 1"), or why it is unknown.
+    note: String,
+}
+
+/// Whether the reference at `exr` has the size, path length and sample count asked for;
+/// Err(reason) when not.
+fn reference_fits(exr: &Path, size: (u32, u32), max_depth: i32, min_spp: u32) -> Result<String, String> {
+    if !exr.is_file() {
+        return Err(format!("{} does not exist", exr.display()));
+    }
+    let json = exr.with_extension("json");
+    let Ok(v) = read_json(&json) else {
+        return Ok(format!("{} (no readable {}: spp unknown)", exr.display(), json.display()));
+    };
+    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_i64);
+    let (w, h, spp, depth) = (get("width"), get("height"), get("spp"), get("max_depth"));
+    if (w, h) != (Some(i64::from(size.0)), Some(i64::from(size.1))) {
+        return Err(format!("{} is {}x{}, not {}x{}", exr.display(), opt(w), opt(h), size.0, size.1));
+    }
+    if depth != Some(i64::from(max_depth)) {
+        return Err(format!("{} has max_depth {}, not {max_depth}", exr.display(), opt(depth)));
+    }
+    match spp {
+        Some(s) if s >= i64::from(min_spp) => {
+            Ok(format!("{} ({s} spp, seed {}, max_depth {max_depth})", exr.display(), opt(get("seed"))))
+        }
+        _ => Err(format!("{} has {} spp, fewer than --ref-spp {min_spp}", exr.display(), opt(spp))),
+    }
+}
+
+fn opt(v: Option<i64>) -> String {
+    v.map_or("?".to_owned(), |v| v.to_string())
+}
+
+struct Sweep<'a> {
+    ui: &'a Ui,
+    args: &'a Args,
+    shots: PathBuf,
+    shot: String,
+    runs: PathBuf,
+    common: Vec<String>,
+}
+
+impl Sweep<'_> {
+    /// `DIR --shots S --shot NAME -q [--threads N]`.
+    fn base(&self) -> Vec<String> {
+        let mut v = vec![
+            self.args.dir.display().to_string(),
+            "--shots".to_owned(),
+            self.shots.display().to_string(),
+            "--shot".to_owned(),
+            self.shot.clone(),
+        ];
+        v.extend(self.common.iter().cloned());
+        v
+    }
+}
+
+fn ensure_reference(cx: &Sweep, plan: &Plan, out: &Path) -> anyhow::Result<Reference> {
+    let given = cx.args.reference.clone().unwrap_or_else(|| cx.args.dir.join(format!("{}.ref.exr", cx.shot)));
+    let (w, h) = plan.size;
+    let (path, note) = match reference_fits(&given, plan.size, cx.args.max_depth, plan.ref_spp) {
+        Ok(note) => (given, note),
+        Err(why) => {
+            let name = format!("reference-{}-{w}x{h}-d{}-{}spp", cx.shot, cx.args.max_depth, plan.ref_spp);
+            let own = out.join(format!("{name}.exr"));
+            match reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp) {
+                Ok(note) => {
+                    cx.ui.warn(format!("{why}; using {}", own.display()));
+                    (own, note)
+                }
+                Err(_) => {
+                    cx.ui.warn(format!("{why}; rendering {} ({} spp, seed 1)", own.display(), plan.ref_spp));
+                    let mut a = cx.base();
+                    a.extend(["--spp".to_owned(), plan.ref_spp.to_string()]);
+                    a.extend([
+                        "--max-depth".to_owned(),
+                        cx.args.max_depth.to_string(),
+                        "--seed".to_owned(),
+                        "1".to_owned(),
+                    ]);
+                    a.extend(["-o".to_owned(), out.display().to_string(), "--name".to_owned(), name]);
+                    let wall = run_child(cx.ui, &sibling("pbgi-reference")?, &a)?;
+                    cx.ui.info(format!("reference rendered in {wall:.1} s"));
+                    let note = reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp)
+                        .map_err(|e| anyhow::anyhow!("the reference just rendered does not fit: {e}"))?;
+                    (own, note)
+                }
+            }
+        }
+    };
+    let (rw, rh, rgb) = beauty(&path)?;
+    if (rw, rh) != (w as usize, h as usize) {
+        bail!("{} is {rw}x{rh}, but the sweep renders {w}x{h}", path.display());
+    }
+    if rgb.iter().any(|c| !c.is_finite()) {
+        bail!("{} has non-finite pixels", path.display());
+    }
+    Ok(Reference { path, rgb, note })
+}
+
+fn errors_of(exr: &Path, reference: &Reference) -> anyhow::Result<Errors> {
+    let (_, _, rgb) = beauty(exr)?;
+    if rgb.len() != reference.rgb.len() {
+        bail!("{} and {} differ in size", exr.display(), reference.path.display());
+    }
+    let m = metrics::compare(&rgb, &reference.rgb);
+    if m.non_finite > 0 {
+        bail!("{}: {} non-finite pixels", exr.display(), m.non_finite);
+    }
+    Ok(Errors { mean_relative: m.mean_relative, rmse: m.rmse, relmse: m.relmse })
+}
+
+fn remove_images(ui: &Ui, files: &[PathBuf]) {
+    for f in files {
+        if let Err(e) = std::fs::remove_file(f)
+            && e.kind() != std::io::ErrorKind::NotFound
+        {
+            ui.warn(format!("cannot remove {}: {e}", f.display()));
+        }
+    }
+}
+
+/// One point of the sweep.
+enum Job {
+    PathTracer { spp: u32, seed: u64 },
+    Gather { variant: usize, s: f64, r: u32, spp: u32 },
+}
+
+struct Tools {
+    gather: PathBuf,
+    tracer: PathBuf,
+}
+
+/// Runs one point `--repeat` times (the fastest run's times count; the images of the
+/// runs are the same, so the last one's is measured).
+fn measure(
+    cx: &Sweep,
+    plan: &Plan,
+    tools: &Tools,
+    reference: &Reference,
+    job: &Job,
+    is_default: &dyn Fn(f64, u32, u32) -> bool,
+) -> anyhow::Result<Point> {
+    let (program, args, exr, json, json_keys, images) = match *job {
+        Job::PathTracer { spp, seed } => {
+            let name = format!("path-tracer-spp{spp}");
+            let mut a = cx.base();
+            a.extend(["--spp".to_owned(), spp.to_string(), "--pass-spp".to_owned(), spp.min(8).to_string()]);
+            a.extend(["--max-depth".to_owned(), cx.args.max_depth.to_string(), "--seed".to_owned(), seed.to_string()]);
+            a.extend(["-o".to_owned(), cx.runs.display().to_string(), "--name".to_owned(), name.clone()]);
+            let exr = cx.runs.join(format!("{name}.exr"));
+            (&tools.tracer, a, exr.clone(), cx.runs.join(format!("{name}.json")), &["seconds"][..], vec![exr])
+        }
+        Job::Gather { variant, s, r, spp } => {
+            let v = &plan.variants[variant];
+            let dir = cx.runs.join(format!("{}-s{s}-r{r}-spp{spp}", v.label));
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let mut a = cx.base();
+            a.extend(["--max-solid-angle".to_owned(), s.to_string(), "--resolution".to_owned(), r.to_string()]);
+            a.extend(["--spp".to_owned(), spp.to_string(), "-o".to_owned(), dir.display().to_string()]);
+            a.extend(v.flags.iter().cloned());
+            let exr = dir.join(format!("{}.exr", cx.shot));
+            let png = dir.join(format!("{}.png", cx.shot));
+            let json = dir.join(format!("{}.stats.json", cx.shot));
+            (&tools.gather, a, exr.clone(), json, &["seconds", "render"][..], vec![exr, png])
+        }
+    };
+    let (mut wall_s, mut render_s) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..cx.args.repeat.max(1) {
+        wall_s = wall_s.min(run_child(cx.ui, program, &args)?);
+        render_s = render_s.min(json_f64(&read_json(&json)?, &json, json_keys)?);
+    }
+    let errors = errors_of(&exr, reference)?;
+    if !cx.args.keep_images {
+        remove_images(cx.ui, &images);
+    }
+    Ok(match *job {
+        Job::PathTracer { spp, seed } => Point {
+            method: Method::PathTracer,
+            max_solid_angle: None,
+            resolution: None,
+            spp,
+            seed,
+            flags: String::new(),
+            wall_s,
+            render_s,
+            errors,
+            is_default: false,
+        },
+        Job::Gather { variant, s, r, spp } => Point {
+            method: Method::Pbgi { variant: plan.variants[variant].label.clone() },
+            max_solid_angle: Some(s),
+            resolution: Some(r),
+            spp,
+            seed: 1,
+            flags: plan.variants[variant].flags.join(" "),
+            wall_s,
+            render_s,
+            errors,
+            is_default: is_default(s, r, spp),
+        },
+    })
+}
+
+fn body(args: Args) -> anyhow::Result<()> {
+    let ui = Ui::new(STAGE, &args.common)?;
+    let shots = ShotsDesc::load(&args.shots)?;
+    let shot = match &args.shot {
+        Some(name) => shots.select(std::slice::from_ref(name))?.into_iter().next(),
+        None => shots.shots.first(),
+    }
+    .with_context(|| format!("{}: no shot", args.shots.display()))?
+    .clone();
+    let plan = plan(&args, &shot)?;
+    let (gather, tracer) = (sibling("gather")?, sibling("pbgi-reference")?);
+    // The scene's own gather settings: the sweep's "default" point.
+    let scene_path = args.dir.join("scene.pbgi");
+    let defaults = SceneArchive::open(&scene_path, &pbgi_formats::OpenOptions::default())?.gather.params;
+
+    let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
+    let runs = out.join("runs");
+    std::fs::create_dir_all(&runs).with_context(|| format!("cannot create {}", runs.display()))?;
+    let shots_path = if plan.size == (shot.width, shot.height) {
+        args.shots.clone()
+    } else {
+        let p = out.join(format!("{}.shots.toml", shot.name));
+        report::write_atomic(&p, &shots_toml(&shot, plan.size))?;
+        p
+    };
+    let mut common = vec!["-q".to_owned()];
+    if let Some(n) = args.common.threads {
+        common.extend(["--threads".to_owned(), n.to_string()]);
+    }
+    let cx = Sweep { ui: &ui, args: &args, shots: shots_path, shot: shot.name.clone(), runs, common };
+    let reference = ensure_reference(&cx, &plan, &out)?;
+    ui.info(format!("reference: {}", reference.note));
+
+    // The grid, plus the scene's defaults when they are not on it.
+    let mut grid: Vec<(usize, f64, u32, u32)> = Vec::new();
+    for (vi, _) in plan.variants.iter().enumerate() {
+        for &spp in &plan.gather_spp {
+            for &r in &plan.resolutions {
+                for &s in &plan.solid_angles {
+                    grid.push((vi, s, r, spp));
+                }
+            }
+        }
+    }
+    let is_default = |s: f64, r: u32, spp: u32| {
+        s as f32 == defaults.max_solid_angle && r as usize == defaults.resolution && spp == shot.spp
+    };
+    for vi in 0..plan.variants.len() {
+        if !grid.iter().any(|&(v, s, r, spp)| v == vi && is_default(s, r, spp)) {
+            grid.push((vi, f64::from(defaults.max_solid_angle), defaults.resolution as u32, shot.spp));
+        }
+    }
+    // The path tracer's runs spread evenly among gather's, so that a change in the
+    // machine's load shifts both methods alike.
+    let pt_jobs: Vec<Job> =
+        plan.pt_spp.iter().enumerate().map(|(i, &spp)| Job::PathTracer { spp, seed: args.seed + i as u64 }).collect();
+    let gather_jobs: Vec<Job> = grid.iter().map(|&(variant, s, r, spp)| Job::Gather { variant, s, r, spp }).collect();
+    let jobs = report::interleave(pt_jobs, gather_jobs);
+    let (tools, total) = (Tools { gather, tracer }, jobs.len());
+    let mut points: Vec<Point> = Vec::new();
+    let started = Instant::now();
+    for job in &jobs {
+        let p = measure(&cx, &plan, &tools, &reference, job, &is_default)?;
+        if !ui.quiet {
+            eprintln!(
+                "{STAGE}: [{}/{total}] {}: {:.2} s wall ({:.2} s render), {} {}",
+                points.len() + 1,
+                report::settings(&p),
+                p.wall_s,
+                p.render_s,
+                plan.metric.label(),
+                report::sig(plan.metric.value(&p.errors), 3)
+            );
+        }
+        points.push(p);
+    }
+
+    let analysis = report::analyse(&points, plan.metric);
+    let (w, h) = plan.size;
+    let context = vec![
+        format!("Scene `{}`, shot `{}` at {w}x{h}; reference {}.", args.dir.display(), shot.name, reference.note),
+        format!(
+            "gather: {} (the scene's defaults σ {} sr, R {}). Path tracer: pbgi-reference, max_depth {}, seeds {}+.",
+            plan.variants
+                .iter()
+                .map(|v| if v.flags.is_empty() {
+                    v.label.clone()
+                } else {
+                    format!("{} ({})", v.label, v.flags.join(" "))
+                })
+                .collect::<Vec<_>>()
+                .join(", "),
+            report::sig(f64::from(defaults.max_solid_angle), 3),
+            defaults.resolution,
+            args.max_depth,
+            args.seed
+        ),
+        format!(
+            "Times: wall clock of each whole process (load, render, write) on {} threads, fastest of {} run(s); render = the \
+             renderer's own render seconds. Errors: beauty layer against the reference.",
+            args.common.threads.unwrap_or_else(rayon::current_num_threads),
+            args.repeat
+        ),
+        "Equal-error speed-up: the path tracer's time to the same error, interpolated log-log between its points \
+         (extrapolated along error ∝ t^-½, or t^-1 for relMSE, outside them), over the PBGI time."
+            .to_owned(),
+    ];
+    let md = report::markdown(&points, &analysis, &context);
+    let title = format!("{} / {}: {} against time ({w}x{h})", args.dir.display(), shot.name, plan.metric.label());
+    let svg = report::svg(&points, plan.metric, &title)?;
+    let (csv_path, md_path, svg_path) = (out.join("report.csv"), out.join("report.md"), out.join("report.svg"));
+    report::write_atomic(&csv_path, &report::csv(&points, &analysis))?;
+    report::write_atomic(&md_path, &md)?;
+    report::write_atomic(&svg_path, &svg)?;
+    if !ui.quiet {
+        print!("{md}");
+    }
+    ui.info(format!(
+        "{} points in {:.0} s -> {}, {}, {}",
+        points.len(),
+        started.elapsed().as_secs_f64(),
+        csv_path.display(),
+        md_path.display(),
+        svg_path.display()
+    ));
+    Ok(())
+}
