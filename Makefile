@@ -4,6 +4,8 @@
 
 SCENE ?= cornell-box
 SCENE_DIR ?= scenes/$(SCENE)
+# The scene description; a variant in the same folder shares its shots.toml.
+SCENE_FILE ?= $(SCENE_DIR)/scene.toml
 OUT ?= out/$(SCENE)
 BIN ?= target/release
 CARGO ?= cargo
@@ -29,8 +31,8 @@ $(STAGE_BINS) &: $(RUST_SOURCES)
 # surfelize writes a depfile naming scene.toml and every OBJ/MTL it read.
 -include $(OUT)/scene.d
 
-$(OUT)/scene.pbgi $(OUT)/surfels.pbgi &: $(SCENE_DIR)/scene.toml $(BIN)/surfelize
-	$(BIN)/surfelize $(SCENE_DIR)/scene.toml --out $(OUT) --depfile $(OUT)/scene.d
+$(OUT)/scene.pbgi $(OUT)/surfels.pbgi &: $(SCENE_FILE) $(BIN)/surfelize
+	$(BIN)/surfelize $(SCENE_FILE) --out $(OUT) --depfile $(OUT)/scene.d
 
 $(OUT)/direct.pbgi: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(BIN)/bake-direct
 	$(BIN)/bake-direct $(OUT)
@@ -87,6 +89,35 @@ lint:
 
 bench:
 	$(CARGO) bench --locked -p pbgi-stages --bench pipeline
+
+# Fuzzing (fuzz/, a crate of its own): each target in turn for FUZZ_SECONDS, on stable
+# Rust (`-s none`: coverage-guided, no sanitizer), from a seed corpus of a tiny bake
+# (fuzz/seed/scene.toml) and the project's scene files. Needs cargo-fuzz
+# (`cargo install cargo-fuzz --locked`), which this target never installs. Findings land
+# in fuzz/artifacts/TARGET/; replay one with `cargo fuzz run TARGET -s none FILE`.
+FUZZ_SECONDS ?= 60
+FUZZ_TARGETS ?= scene_archive surfels_archive direct_archive tree_archive scene_toml shots_toml
+FUZZ_BAKE := fuzz/corpus/seed-bake
+.PHONY: fuzz fuzz-tool
+fuzz-tool:
+	@$(CARGO) fuzz --version >/dev/null 2>&1 || { echo "make fuzz: cargo-fuzz is not installed; install it with: cargo install cargo-fuzz --locked" >&2; exit 1; }
+
+fuzz: fuzz-tool $(BIN)/surfelize $(BIN)/bake-direct $(BIN)/build-tree
+	$(BIN)/surfelize fuzz/seed/scene.toml -o $(FUZZ_BAKE) -q
+	$(BIN)/bake-direct $(FUZZ_BAKE) -q
+	$(BIN)/build-tree $(FUZZ_BAKE) -q
+	for k in scene surfels direct tree; do \
+		mkdir -p fuzz/corpus/$${k}_archive && cp $(FUZZ_BAKE)/$$k.pbgi fuzz/corpus/$${k}_archive/seed-$$k.pbgi || exit 1; \
+	done
+	mkdir -p fuzz/corpus/scene_toml fuzz/corpus/shots_toml
+	cp fuzz/seed/scene.toml fuzz/corpus/scene_toml/seed-fuzz.toml
+	for s in scenes/*/; do n=$$(basename $$s); \
+		for f in $$s*.toml; do case $$f in */shots.toml) d=shots_toml;; *) d=scene_toml;; esac; \
+			cp $$f fuzz/corpus/$$d/seed-$$n-$$(basename $$f) || exit 1; done; \
+	done
+	for t in $(FUZZ_TARGETS); do \
+		$(CARGO) fuzz run $$t -s none -- -max_total_time=$(FUZZ_SECONDS) || exit 1; \
+	done
 
 clean:
 	rm -rf out

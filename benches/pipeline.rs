@@ -6,6 +6,7 @@
 //! otherwise.
 
 use pbgi::surfelize::{SurfelDensity, SurfelizeParams, surfelize};
+use pbgi::texture::Shading;
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::surfels_archive::{self, SurfelInfo, SurfelsArchive};
 use pbgi_formats::{Archive, Fingerprint, OpenOptions, scene_load};
@@ -86,7 +87,8 @@ struct Baked {
 fn bake_for_gather(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, count: u64) -> Baked {
     let started = Instant::now();
     let params = SurfelizeParams { density: SurfelDensity::Count(count), ..SurfelizeParams::default() };
-    let (surfels, _) = surfelize(scene.mesh.view(), &scene.materials, &params, &PhaseTimer::new()).expect("surfelize");
+    let (surfels, _) = surfelize(scene.mesh.view(), &Shading::new(&scene.materials, &[]), &params, &PhaseTimer::new())
+        .expect("surfelize");
     let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
     let bake = pbgi::bake::BakeParams { counts: pbgi::direct_light::SampleCounts { light: 8, sky: 8 }, seed: 1 };
     let (direct, _) =
@@ -114,7 +116,13 @@ fn gather_run(
     let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
     let view = baked.tree.view();
     let tree = pbgi::gather::GatherTree::new(&view);
-    let refs = pbgi::render::SceneRefs { caster, lights: &lights, materials: &scene.materials, tree: Some(&tree) };
+    let refs = pbgi::render::SceneRefs {
+        caster,
+        lights: &lights,
+        materials: &scene.materials,
+        textures: &[],
+        tree: Some(&tree),
+    };
     let runs = if camera.width * camera.height > 400_000 { 1 } else { 3 };
     let mut times = Vec::new();
     let mut last = None;
@@ -148,7 +156,13 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
     let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
     let view = baked.tree.view();
     let tree = pbgi::gather::GatherTree::new(&view);
-    let refs = pbgi::render::SceneRefs { caster, lights: &lights, materials: &scene.materials, tree: Some(&tree) };
+    let refs = pbgi::render::SceneRefs {
+        caster,
+        lights: &lights,
+        materials: &scene.materials,
+        textures: &[],
+        tree: Some(&tree),
+    };
     let camera = |t: usize| {
         let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);
         Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, 128, 128)
@@ -157,6 +171,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
     let tracer = pbgi::path_tracer::Tracer {
         caster,
         materials: &scene.materials,
+        textures: &[],
         sampler,
         params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 3 },
     };
@@ -306,7 +321,9 @@ fn main() {
         let mut phases = String::new();
         for _ in 0..runs {
             let timer = PhaseTimer::new();
-            let (r, s) = time(|| surfelize(loaded.scene.mesh.view(), &loaded.scene.materials, &params, &timer));
+            let (r, s) = time(|| {
+                surfelize(loaded.scene.mesh.view(), &Shading::new(&loaded.scene.materials, &[]), &params, &timer)
+            });
             times.push(s);
             phases = timer.report();
             last = Some(r.expect("surfelize succeeds"));
@@ -377,8 +394,13 @@ fn main() {
     // Direct light into 1 M surfels: shadow-ray throughput and bake time.
     {
         let params = SurfelizeParams { density: SurfelDensity::Count(1_000_000), ..SurfelizeParams::default() };
-        let (cloud, _) = surfelize(loaded.scene.mesh.view(), &loaded.scene.materials, &params, &PhaseTimer::new())
-            .expect("surfelize");
+        let (cloud, _) = surfelize(
+            loaded.scene.mesh.view(),
+            &Shading::new(&loaded.scene.materials, &[]),
+            &params,
+            &PhaseTimer::new(),
+        )
+        .expect("surfelize");
         let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
         let lights = pbgi::direct_light::LightSet::collect(
             loaded.scene.mesh.view(),

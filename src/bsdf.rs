@@ -22,6 +22,22 @@ use crate::sampling::square_to_cosine_hemisphere;
 use glam::{Vec2, Vec3};
 use std::f32::consts::{FRAC_1_PI, PI};
 
+/// What the BSDF needs of a material at one surface point: its kind and its diffuse and
+/// specular reflectances (the diffuse one possibly from a texture, [`crate::texture`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bsdf {
+    pub kind: MaterialKind,
+    pub diffuse: Rgb,
+    pub specular: Rgb,
+}
+
+impl Bsdf {
+    /// The material's BSDF with its untextured reflectances.
+    pub fn of(m: &Material) -> Bsdf {
+        Bsdf { kind: m.kind, diffuse: m.diffuse, specular: m.specular }
+    }
+}
+
 /// A sampled direction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
@@ -42,7 +58,7 @@ fn reflect(w: Vec3) -> Vec3 {
 }
 
 /// Whether the material has a finite-valued BSDF part (can be evaluated for NEE).
-pub fn has_smooth_part(m: &Material) -> bool {
+pub fn has_smooth_part(m: &Bsdf) -> bool {
     match m.kind {
         MaterialKind::Diffuse | MaterialKind::Glossy { .. } => true,
         MaterialKind::Conductor { roughness, .. } => roughness > 0.0,
@@ -107,7 +123,7 @@ pub fn fresnel_dielectric(cos_i: f32, eta: f32) -> f32 {
 }
 
 /// The specular-lobe weight of a glossy or rough conductor material toward `h`.
-fn microfacet_f(m: &Material, alpha: f32, wo: Vec3, wi: Vec3) -> Rgb {
+fn microfacet_f(m: &Bsdf, alpha: f32, wo: Vec3, wi: Vec3) -> Rgb {
     let h = (wo + wi).normalize_or_zero();
     if h == Vec3::ZERO || wo.z <= 0.0 || wi.z <= 0.0 {
         return Rgb::ZERO;
@@ -126,14 +142,14 @@ fn phong_lobe(exponent: f32, wo: Vec3, wi: Vec3) -> f32 {
 }
 
 /// Probability of sampling the specular lobe of a glossy material.
-fn specular_choice(m: &Material) -> f32 {
+fn specular_choice(m: &Bsdf) -> f32 {
     let (d, s) = (luminance(m.diffuse), luminance(m.specular));
     if d + s <= 0.0 { 0.5 } else { s / (d + s) }
 }
 
 /// f(wo, wi) and the sampling pdf of wi, both for the non-delta part. Directions in the
 /// shading frame; reflection only (both in the upper hemisphere).
-pub fn eval(m: &Material, wo: Vec3, wi: Vec3) -> (Rgb, f32) {
+pub fn eval(m: &Bsdf, wo: Vec3, wi: Vec3) -> (Rgb, f32) {
     if wo.z <= 0.0 || wi.z <= 0.0 {
         return (Rgb::ZERO, 0.0);
     }
@@ -183,7 +199,7 @@ fn sample_phong(exponent: f32, wo: Vec3, u: Vec2) -> Vec3 {
 
 /// Samples an incident direction for outgoing `wo` (shading frame). `u` and `choice` are
 /// uniform in [0,1). `None` when the sample carries no light (absorbed, below surface).
-pub fn sample(m: &Material, wo: Vec3, u: Vec2, choice: f32) -> Option<Sample> {
+pub fn sample(m: &Bsdf, wo: Vec3, u: Vec2, choice: f32) -> Option<Sample> {
     match m.kind {
         MaterialKind::Mirror => {
             (wo.z > 0.0).then(|| Sample { wi: reflect(wo), weight: m.specular, pdf: 1.0, delta: true })
@@ -251,19 +267,12 @@ mod tests {
     use super::*;
     use crate::rng::Pcg32;
 
-    fn material(kind: MaterialKind, diffuse: f32, specular: f32) -> Material {
-        Material {
-            name: "m".into(),
-            kind,
-            diffuse: Rgb::splat(diffuse),
-            specular: Rgb::splat(specular),
-            emission: Rgb::ZERO,
-            two_sided: false,
-        }
+    fn material(kind: MaterialKind, diffuse: f32, specular: f32) -> Bsdf {
+        Bsdf { kind, diffuse: Rgb::splat(diffuse), specular: Rgb::splat(specular) }
     }
 
     /// ∫ f cos dωᵢ by sampling the BSDF, and by uniform hemisphere sampling of eval.
-    fn albedo_both_ways(m: &Material, wo: Vec3) -> (f32, f32) {
+    fn albedo_both_ways(m: &Bsdf, wo: Vec3) -> (f32, f32) {
         let mut rng = Pcg32::new(3, 9);
         let n = 400_000;
         let (mut by_sampling, mut by_uniform) = (0.0f64, 0.0f64);

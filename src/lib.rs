@@ -34,6 +34,7 @@ pub mod sampling;
 pub mod scene;
 pub mod sh;
 pub mod surfelize;
+pub mod texture;
 pub mod triangle;
 
 /// Linear RGB, one `f32` per channel (radiance, reflectance, power).

@@ -64,6 +64,11 @@ pub struct Material {
     /// Reflects (and emits) on both sides; one-sided surfaces are black from the back,
     /// as Mitsuba's `diffuse` BSDF is.
     pub two_sided: bool,
+    /// Texture (index into the scene's texture table) that replaces `diffuse` (MTL
+    /// `map_Kd`; see [`crate::texture`]).
+    pub diffuse_texture: Option<u32>,
+    /// Cut-out mask (MTL `map_d`): the surface is absent where its alpha is below ½.
+    pub alpha_texture: Option<u32>,
 }
 
 impl Material {
@@ -76,6 +81,8 @@ impl Material {
             specular: Rgb::ZERO,
             emission: Rgb::ZERO,
             two_sided: false,
+            diffuse_texture: None,
+            alpha_texture: None,
         }
     }
 

@@ -17,7 +17,7 @@
 //! and passes add up to the same image as one long render.
 
 use crate::Rgb;
-use crate::bsdf;
+use crate::bsdf::{self, Bsdf};
 use crate::camera::Camera;
 use crate::direct_light::{LightSet, PolygonLight};
 use crate::light::LightKind;
@@ -25,6 +25,7 @@ use crate::material::{Material, MaterialKind};
 use crate::raycast::{RayCaster, offset_ray_origin};
 use crate::rng::Pcg32;
 use crate::sampling::{orthonormal_basis, square_to_cone, square_to_cosine_hemisphere, square_to_triangle, to_world};
+use crate::texture::{Shading, Texture};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use std::f32::consts::PI;
@@ -143,6 +144,8 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
 pub struct Tracer<'a> {
     pub caster: &'a RayCaster<'a>,
     pub materials: &'a [Material],
+    /// The textures the materials name ([`crate::texture`]).
+    pub textures: &'a [Texture<'a>],
     pub sampler: LightSampler,
     pub params: TraceParams,
 }
@@ -154,6 +157,7 @@ struct Vertex {
     material: u32,
     front: bool,
     triangle: u32,
+    uv: Vec2,
 }
 
 impl Tracer<'_> {
@@ -166,6 +170,7 @@ impl Tracer<'_> {
             material: h.material,
             front: h.front,
             triangle: h.triangle,
+            uv: h.uv,
         };
         Some((v, h.t))
     }
@@ -189,7 +194,7 @@ impl Tracer<'_> {
 
     /// Light sample at vertex `v` seen from `wo` (world), BSDF `m`: the MIS-weighted
     /// contribution f·Le·cos/pdf.
-    fn next_event(&self, v: &Vertex, m: &Material, wo_local: Vec3, frame: (Vec3, Vec3), rng: &mut Pcg32) -> Rgb {
+    fn next_event(&self, v: &Vertex, m: &Bsdf, wo_local: Vec3, frame: (Vec3, Vec3), rng: &mut Pcg32) -> Rgb {
         let Some(e) = self.sampler.pick(rng.next_f32()) else { return Rgb::ZERO };
         let p_pick = self.sampler.probability[e];
         let u = Vec2::new(rng.next_f32(), rng.next_f32());
@@ -317,7 +322,8 @@ impl Tracer<'_> {
                 }
                 break;
             };
-            let m = &self.materials[v.material as usize];
+            let material = &self.materials[v.material as usize];
+            let m = &Shading::new(self.materials, self.textures).at(material, v.uv);
             if depth == 1 {
                 out.albedo += match m.kind {
                     MaterialKind::Diffuse | MaterialKind::Glossy { .. } => m.diffuse,
@@ -328,14 +334,14 @@ impl Tracer<'_> {
                 out.depth += dist * dir.dot(ray_d);
             }
             let dielectric = matches!(m.kind, MaterialKind::Dielectric { .. });
-            let lit_side = v.front || m.two_sided;
-            if m.is_emissive() && lit_side {
+            let lit_side = v.front || material.two_sided;
+            if material.is_emissive() && lit_side {
                 let w = if prev_delta || depth == 1 {
                     1.0
                 } else {
                     power_heuristic(prev_pdf, self.emitter_pdf(v.triangle, &v, dist, ray_d))
                 };
-                add(out, depth, throughput * m.emission * w);
+                add(out, depth, throughput * material.emission * w);
             }
             if depth >= max || (!lit_side && !dielectric) {
                 break;
@@ -513,7 +519,8 @@ mod tests {
         let caster = RayCaster::new(&nodes, tris.view());
         let set = LightSet::collect(tris.view(), materials, lights);
         let sampler = LightSampler::new(&set, &caster, materials, 1.0);
-        let tracer = Tracer { caster: &caster, materials, sampler, params: TraceParams { max_depth, seed: 5 } };
+        let tracer =
+            Tracer { caster: &caster, materials, textures: &[], sampler, params: TraceParams { max_depth, seed: 5 } };
         let camera = Camera::look_at(Vec3::ZERO, Vec3::new(0.3, 0.1, 1.0), Vec3::Y, 60.0, 16, 16);
         let mut sums = vec![PixelSum::default(); 256];
         render_pass(&tracer, &camera, 0, spp, &mut sums);
@@ -531,6 +538,8 @@ mod tests {
                 specular: Rgb::ZERO,
                 emission: Rgb::splat(1.0),
                 two_sided: false,
+                diffuse_texture: None,
+                alpha_texture: None,
             };
             let l = mean_radiance(&mesh, std::slice::from_ref(&m), &[], None, if rho > 0.95 { 64 } else { 16 });
             let expected = 1.0 / (1.0 - rho);
@@ -554,6 +563,8 @@ mod tests {
             specular: Rgb::ZERO,
             emission: Rgb::ZERO,
             two_sided: false,
+            diffuse_texture: None,
+            alpha_texture: None,
         };
         let light = crate::light::Light {
             name: "p".into(),
@@ -590,6 +601,8 @@ mod tests {
             specular: Rgb::splat(0.8),
             emission: Rgb::ZERO,
             two_sided: false,
+            diffuse_texture: None,
+            alpha_texture: None,
         };
         let lamp = Material {
             name: "l".into(),
@@ -598,6 +611,8 @@ mod tests {
             specular: Rgb::ZERO,
             emission: Rgb::splat(5.0),
             two_sided: false,
+            diffuse_texture: None,
+            alpha_texture: None,
         };
         let (tris, nodes) = setup(&mesh);
         let materials = [mirror, lamp];
@@ -607,6 +622,7 @@ mod tests {
         let tracer = Tracer {
             caster: &caster,
             materials: &materials,
+            textures: &[],
             sampler,
             params: TraceParams { max_depth: None, seed: 1 },
         };

@@ -15,7 +15,9 @@
 //!   Self-Intersection", Ray Tracing Gems ch. 6), which works at any scale and distance
 //!   from the origin, unlike a fixed epsilon.
 
+use crate::material::Material;
 use crate::scene::Triangles;
+use crate::texture::{CUTOUT_THRESHOLD, Texture};
 use glam::{Vec2, Vec3, Vec3A};
 use obvhs::BvhBuildParams;
 use obvhs::cwbvh::CwBvh;
@@ -75,11 +77,27 @@ pub fn validate_nodes(nodes: &[CwBvhNode], triangles: usize) -> Result<(), Strin
                 }
             }
         }
-        for &meta in &node.child_meta {
-            let offset = usize::from(meta & 0x1f);
-            if meta != 0 && offset < 24 {
+        for (slot, &meta) in node.child_meta.iter().enumerate() {
+            // What traversal decodes (obvhs CwBvhNode::get_child_and_index_bits): an
+            // internal child is `0b001_11000 | slot` and its imask bit is set; a leaf has a
+            // unary primitive count (1, 3 or 7) in the top 3 bits and an offset below 24
+            // that the count keeps below 24, so its hit bits never reach the internal byte.
+            let internal = node.imask & (1 << slot) != 0;
+            let ok = if internal {
+                meta == 0b0011_1000 | slot as u8
+            } else {
+                let (offset, bits) = (usize::from(meta & 0x1f), meta >> 5);
+                meta == 0 || (matches!(bits, 1 | 3 | 7) && offset + bits.count_ones() as usize <= 24)
+            };
+            if !ok {
+                return Err(format!(
+                    "node {i}: child slot {slot} has metadata {meta:#010b} with imask {:#010b}",
+                    node.imask
+                ));
+            }
+            if meta != 0 && !internal {
                 let count = (meta >> 5).count_ones() as usize;
-                let end = node.primitive_base_idx as usize + offset + count;
+                let end = node.primitive_base_idx as usize + usize::from(meta & 0x1f) + count;
                 if end > triangles {
                     return Err(format!("node {i} names triangles up to {end} of {triangles}"));
                 }
@@ -109,12 +127,16 @@ pub struct SurfaceHit {
     pub front: bool,
     pub triangle: u32,
     pub t: f32,
+    /// Texture coordinates at the hit.
+    pub uv: Vec2,
 }
 
 /// Triangles in BVH order and the BVH over them.
 pub struct RayCaster<'a> {
     bvh: CwBvh,
     tris: Triangles<'a>,
+    /// Per material, its cut-out mask (empty when no material has one).
+    cutouts: Vec<Option<Texture<'a>>>,
 }
 
 /// The ray obvhs traverses. obvhs takes the octant from `d < 0` but the inverse from
@@ -210,7 +232,28 @@ impl<'a> RayCaster<'a> {
             exact_node_aabbs: None,
             uses_spatial_splits: false,
         };
-        RayCaster { bvh, tris }
+        RayCaster { bvh, tris, cutouts: Vec::new() }
+    }
+
+    /// Makes rays pass through the surfaces that the materials' cut-out masks remove.
+    pub fn with_cutouts(mut self, materials: &[Material], textures: &[Texture<'a>]) -> Self {
+        let mask = |m: &Material| m.alpha_texture.and_then(|t| textures.get(t as usize).copied());
+        self.cutouts =
+            if materials.iter().any(|m| mask(m).is_some()) { materials.iter().map(mask).collect() } else { Vec::new() };
+        self
+    }
+
+    /// Whether the hit at `bary` on triangle `id` is on a cut-away part.
+    #[inline]
+    fn cut_away(&self, id: usize, bary: Vec2) -> bool {
+        if self.cutouts.is_empty() {
+            return false;
+        }
+        let Some(Some(mask)) = self.tris.material.get(id).and_then(|&m| self.cutouts.get(m as usize)) else {
+            return false;
+        };
+        let uv = self.tris.uvs.get(id).map_or(Vec2::ZERO, |uvs| crate::triangle::interpolate2(uvs, bary));
+        mask.bilinear(uv).alpha < CUTOUT_THRESHOLD
     }
 
     pub fn triangles(&self) -> Triangles<'a> {
@@ -236,6 +279,7 @@ impl<'a> RayCaster<'a> {
         // recorded is the closest.
         self.bvh.ray_traverse(ray, &mut hit, |r, id| {
             match self.tris.positions.get(id).and_then(|v| intersect(origin, &sh, v, 0.0, r.tmax)) {
+                Some((_, bary)) if self.cut_away(id, bary) => f32::INFINITY,
                 Some((t, bary)) => {
                     best = Some(Hit { t, triangle: id as u32, bary });
                     t
@@ -271,6 +315,7 @@ impl<'a> RayCaster<'a> {
             front,
             triangle: hit.triangle,
             t: hit.t,
+            uv: crate::triangle::interpolate2(&self.tris.uvs[t], hit.bary),
         })
     }
 
@@ -286,6 +331,7 @@ impl<'a> RayCaster<'a> {
                 .positions
                 .get(id)
                 .and_then(|v| intersect(origin, &sh, v, 0.0, tmax))
+                .filter(|h| !self.cut_away(id, h.1))
                 .map_or(f32::INFINITY, |h| h.0)
         })
     }

@@ -27,6 +27,7 @@ use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
 use crate::progress::Progress;
 use crate::raycast::RayCaster;
 use crate::rng::Pcg32;
+use crate::texture::{Shading, Texture};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use std::f32::consts::PI;
@@ -62,6 +63,8 @@ pub struct SceneRefs<'a> {
     pub caster: &'a RayCaster<'a>,
     pub lights: &'a LightSet,
     pub materials: &'a [Material],
+    /// The textures the materials name ([`crate::texture`]).
+    pub textures: &'a [Texture<'a>],
     /// The point hierarchy, arranged for gathering; `None` renders direct light only.
     pub tree: Option<&'a GatherTree<'a>>,
 }
@@ -163,10 +166,11 @@ impl Worker {
     }
 }
 
-/// Diffuse reflectance the renderer shades a material with (its diffuse part).
-fn diffuse_albedo(m: &Material) -> Rgb {
+/// Diffuse reflectance the renderer shades a material with at `uv` (its diffuse part,
+/// textured where the material has a texture).
+fn diffuse_albedo(shading: &Shading<'_>, m: &Material, uv: glam::Vec2) -> Rgb {
     match m.kind {
-        MaterialKind::Diffuse | MaterialKind::Glossy { .. } => m.diffuse,
+        MaterialKind::Diffuse | MaterialKind::Glossy { .. } => shading.diffuse(m, uv),
         _ => Rgb::ZERO,
     }
 }
@@ -274,7 +278,7 @@ fn render_tile(
                     // One-sided surface seen from behind: black, and closed.
                     continue;
                 }
-                let albedo = diffuse_albedo(material);
+                let albedo = diffuse_albedo(&Shading::new(scene.materials, scene.textures), material, hit.uv);
                 px.albedo += albedo;
                 let emitted = if material.is_emissive() { material.emission } else { Rgb::ZERO };
                 let receiver = Receiver { position: hit.position, normal: hit.shading, geometric: hit.geometric };

@@ -79,4 +79,6 @@ pub struct Scene {
     pub mesh: TriangleMesh,
     pub materials: Vec<Material>,
     pub lights: Vec<Light>,
+    /// Textures the materials name by index ([`crate::texture`]).
+    pub textures: Vec<crate::texture::TextureImage>,
 }

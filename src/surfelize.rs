@@ -9,19 +9,22 @@
 //!    candidates (k = `candidate_ratio`) to N with Poisson-disk spacing.
 //! 3. Each survivor becomes a surfel of area A/N (equal-area disks whose areas sum to the
 //!    surface area, as in Christensen 2008 §3), with the interpolated shading normal, the
-//!    triangle's material and that material's reflectance.
+//!    triangle's material and that material's reflectance — for a textured material the
+//!    texture's mean over the surfel's disk ([`Shading::surfel_reflectance`]), not a point
+//!    sample. Candidates on parts a cut-out mask removes are dropped before step 2, and the
+//!    count and disk area follow the area that remains.
 //!
 //! Output order is the Morton order of the surfels' grid cells. The result is a pure
 //! function of the triangles, the materials and the parameters.
 
 use crate::Rgb;
-use crate::material::Material;
 use crate::morton;
 use crate::progress::Progress;
 use crate::rng::{Pcg32, mix64};
 use crate::sample_elimination::{self, CellSortedPoints, EliminationParams};
 use crate::sampling::{r2, square_to_triangle};
 use crate::scene::Triangles;
+use crate::texture::Shading;
 use crate::triangle;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
@@ -150,10 +153,11 @@ struct Candidate {
 /// Samples surfels over `tris`; see the module documentation.
 pub fn surfelize(
     tris: Triangles<'_>,
-    materials: &[Material],
+    shading: &Shading<'_>,
     params: &SurfelizeParams,
     progress: &dyn Progress,
 ) -> Result<(SurfelColumns, SurfelizeStats), SurfelizeError> {
+    let materials = shading.materials;
     if let Some((t, &m)) = tris.material.iter().enumerate().find(|&(_, &m)| m as usize >= materials.len()) {
         return Err(SurfelizeError::BadMaterial { triangle: t, material: m, count: materials.len() });
     }
@@ -167,7 +171,7 @@ pub fn surfelize(
     if !(total_area > 0.0 && total_area.is_finite()) {
         return Err(SurfelizeError::NoArea);
     }
-    let target = surfel_count(params.density, total_area)?;
+    let mut target = surfel_count(params.density, total_area)?;
     let candidates_wanted = ((target as f64) * f64::from(params.candidate_ratio)).ceil() as u64;
 
     // 1. Candidates: counts by systematic sampling of the running area sum.
@@ -209,6 +213,23 @@ pub fn surfelize(
         }
         progress.advance((((k + 1) * block).min(tris.len()) - k * block) as u64);
     });
+    // Cut-out masks: candidates on removed parts go, and the surface they stood for with
+    // them, so the target count and the disk area follow the area that remains.
+    let mut total_area = total_area;
+    if shading.has_cutouts() {
+        let all = candidates.len();
+        candidates.retain(|c| {
+            let t = c.triangle as usize;
+            let uv = triangle::interpolate2(&tris.uvs[t], c.bary);
+            !shading.cut_out(&materials[tris.material[t] as usize], uv)
+        });
+        let kept = candidates.len() as f64 / all.max(1) as f64;
+        if candidates.is_empty() {
+            return Err(SurfelizeError::NoArea);
+        }
+        total_area *= kept;
+        target = ((target as f64 * kept).round() as u64).max(1);
+    }
     let m = candidates.len();
 
     // 2. Grid cells of size 2·r_max, Morton-sorted; then elimination per tile.
@@ -261,7 +282,18 @@ pub fn surfelize(
         material: kept.par_iter().map(|&s| tris.material[sorted[s as usize].triangle as usize]).collect(),
         reflectance: kept
             .par_iter()
-            .map(|&s| materials[tris.material[sorted[s as usize].triangle as usize] as usize].surfel_reflectance())
+            .map(|&s| {
+                let t = sorted[s as usize].triangle as usize;
+                let material = &materials[tris.material[t] as usize];
+                shading.surfel_reflectance(
+                    material,
+                    &tris.positions[t],
+                    &tris.uvs[t],
+                    sorted_positions[s as usize],
+                    surfel(s),
+                    radius,
+                )
+            })
             .collect(),
         triangle: kept.par_iter().map(|&s| sorted[s as usize].triangle).collect(),
     };
@@ -310,8 +342,10 @@ pub fn surfel_count(density: SurfelDensity, area: f64) -> Result<u64, SurfelizeE
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::material::Material;
     use crate::progress::Silent;
     use crate::scene::TriangleMesh;
+    use crate::texture::TextureImage;
 
     fn quad(mesh: &mut TriangleMesh, o: Vec3, u: Vec3, v: Vec3, material: u32) {
         let n = u.cross(v).normalize();
@@ -330,7 +364,7 @@ mod tests {
         let mut mesh = TriangleMesh::default();
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
         let params = SurfelizeParams { density: SurfelDensity::Count(1000), seed: 5, candidate_ratio: 4.0 };
-        let (s, stats) = surfelize(mesh.view(), &two_materials(), &params, &Silent).unwrap();
+        let (s, stats) = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
         assert_eq!(s.len(), 1000);
         assert_eq!(stats.candidates, 4000);
         let disk_area: f64 = s.radius.iter().map(|&r| std::f64::consts::PI * f64::from(r * r)).sum();
@@ -342,13 +376,72 @@ mod tests {
     }
 
     #[test]
+    fn textured_reflectance_is_the_footprint_mean_and_cutouts_remove_surfels() {
+        // Unit square, uv = position. Colour: left half black, right half white, in
+        // 16 texel columns; mask: the top quarter (v > 0.75) cut away.
+        let mut mesh = TriangleMesh::default();
+        let (o, u, v) = (Vec3::ZERO, Vec3::X, Vec3::Y);
+        mesh.push([o, o + u, o + u + v], [Vec3::Z; 3], [Vec2::ZERO, Vec2::X, Vec2::ONE], 0);
+        mesh.push([o, o + u + v, o + v], [Vec3::Z; 3], [Vec2::ZERO, Vec2::ONE, Vec2::Y], 0);
+        let colour = TextureImage {
+            name: "c".into(),
+            width: 16,
+            height: 16,
+            texels: (0..256).map(|i| if i % 16 < 8 { [0, 0, 0, 255] } else { [255, 255, 255, 255] }).collect(),
+        };
+        let mask = TextureImage {
+            name: "m".into(),
+            width: 1,
+            height: 4,
+            texels: vec![[0, 0, 0, 0], [0, 0, 0, 255], [0, 0, 0, 255], [0, 0, 0, 255]],
+        };
+        let textures = [colour.view(), mask.view()];
+        let mut m = Material::default_diffuse("textured");
+        m.diffuse_texture = Some(0);
+        let materials = [m.clone()];
+        let params = SurfelizeParams { density: SurfelDensity::Count(2000), seed: 3, candidate_ratio: 4.0 };
+        let (s, _) = surfelize(mesh.view(), &Shading::new(&materials, &textures), &params, &Silent).unwrap();
+        assert_eq!(s.len(), 2000);
+        // Away from the edge and the wrapped border (by the disk's radius plus the half
+        // texel bilinear filtering reaches) a disk sees one colour.
+        let margin = s.radius[0] + 0.5 / 16.0 + 1e-3;
+        for (p, c) in s.position.iter().zip(&s.reflectance) {
+            let expect = if p.x < 0.5 - margin && p.x > margin {
+                Some(0.0)
+            } else if p.x > 0.5 + margin && p.x < 1.0 - margin {
+                Some(1.0)
+            } else {
+                None
+            };
+            if let Some(e) = expect {
+                assert!((c.x - e).abs() < 1e-3, "surfel at {p}: {c}");
+            }
+            assert!((0.0..=1.0).contains(&c.x));
+        }
+        // The footprint mean: over the whole square, half the texture is white.
+        let mean = s.reflectance.iter().map(|c| f64::from(c.x)).sum::<f64>() / s.len() as f64;
+        assert!((mean - 0.5).abs() < 0.03, "{mean}");
+
+        let mut cut = m.clone();
+        cut.alpha_texture = Some(1);
+        let materials = [cut];
+        let (s, stats) = surfelize(mesh.view(), &Shading::new(&materials, &textures), &params, &Silent).unwrap();
+        // Three quarters of the area remain: 1500 surfels whose disks cover 0.75 m².
+        assert!((s.len() as i64 - 1500).abs() <= 15, "{} surfels", s.len());
+        assert!(s.position.iter().all(|p| p.y <= 0.75 + 1e-4), "a surfel on the cut-away part");
+        let disk_area: f64 = s.radius.iter().map(|&r| std::f64::consts::PI * f64::from(r * r)).sum();
+        assert!((disk_area - 0.75).abs() < 0.01, "{disk_area}");
+        assert!((stats.total_area - 0.75).abs() < 0.01);
+    }
+
+    #[test]
     fn counts_follow_area_per_material() {
         // A 3 m² red quad beside a 1 m² grey one: three quarters of the surfels are red.
         let mut mesh = TriangleMesh::default();
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
         quad(&mut mesh, Vec3::new(2.0, 0.0, 0.0), Vec3::X * 3.0, Vec3::Y, 1);
         let params = SurfelizeParams { density: SurfelDensity::Count(4000), seed: 2, candidate_ratio: 4.0 };
-        let (s, _) = surfelize(mesh.view(), &two_materials(), &params, &Silent).unwrap();
+        let (s, _) = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
         let red = s.material.iter().filter(|&&m| m == 1).count();
         assert!((red as f64 / 4000.0 - 0.75).abs() < 0.01, "{red}");
         assert!(s.reflectance.iter().zip(&s.material).all(|(r, &m)| (m == 1) == (r.y < 0.2)));
@@ -360,7 +453,7 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X * 2.0, Vec3::Y * 2.0, 0);
         let r = 0.05f32;
         let params = SurfelizeParams { density: SurfelDensity::Radius(r), seed: 1, candidate_ratio: 3.0 };
-        let (s, stats) = surfelize(mesh.view(), &two_materials(), &params, &Silent).unwrap();
+        let (s, stats) = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
         let expected = (4.0 / (std::f64::consts::PI * 0.0025)).round() as usize;
         assert_eq!(s.len(), expected);
         assert!((stats.surfel_radius - r).abs() < 1e-3 * r);
@@ -372,11 +465,15 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Z, 0);
         quad(&mut mesh, Vec3::ZERO, Vec3::Y, Vec3::X, 1);
         let p = SurfelizeParams { density: SurfelDensity::Count(3000), seed: 11, candidate_ratio: 4.0 };
-        let a = surfelize(mesh.view(), &two_materials(), &p, &Silent).unwrap().0;
+        let a = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &p, &Silent).unwrap().0;
         let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let b = one_thread.install(|| surfelize(mesh.view(), &two_materials(), &p, &Silent).unwrap().0);
+        let b =
+            one_thread.install(|| surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &p, &Silent).unwrap().0);
         assert_eq!(a, b);
-        let c = surfelize(mesh.view(), &two_materials(), &SurfelizeParams { seed: 12, ..p }, &Silent).unwrap().0;
+        let c =
+            surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &SurfelizeParams { seed: 12, ..p }, &Silent)
+                .unwrap()
+                .0;
         assert_ne!(a.position, c.position);
     }
 
@@ -386,7 +483,8 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
         let m = two_materials();
         let run = |density| {
-            surfelize(mesh.view(), &m, &SurfelizeParams { density, ..Default::default() }, &Silent).map(|_| ())
+            surfelize(mesh.view(), &Shading::new(&m, &[]), &SurfelizeParams { density, ..Default::default() }, &Silent)
+                .map(|_| ())
         };
         assert_eq!(run(SurfelDensity::Count(0)), Err(SurfelizeError::ZeroCount));
         assert!(matches!(run(SurfelDensity::Radius(f32::NAN)), Err(SurfelizeError::BadRadius { .. })));
@@ -394,7 +492,7 @@ mod tests {
         assert!(matches!(run(SurfelDensity::Radius(1e-7)), Err(SurfelizeError::TooMany { .. })));
         let empty = TriangleMesh::default();
         assert_eq!(
-            surfelize(empty.view(), &m, &SurfelizeParams::default(), &Silent).map(|_| ()),
+            surfelize(empty.view(), &Shading::new(&m, &[]), &SurfelizeParams::default(), &Silent).map(|_| ()),
             Err(SurfelizeError::NoArea)
         );
     }

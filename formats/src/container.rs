@@ -20,8 +20,10 @@
 //! alignment. Kind modules then validate their contents once.
 //!
 //! Writing is atomic: a temporary file `.NAME.XXXXXX.tmp` in the destination folder,
-//! written, flushed and synced, then renamed over the destination. A stage killed midway
-//! leaves the previous archive (or none) and a temporary file no reader ever opens.
+//! locked, written, flushed and synced, then renamed over the destination. A stage killed
+//! midway leaves the previous archive (or none) and a temporary file no reader ever
+//! opens; the next write of `NAME` removes such leftovers (those whose lock it can take,
+//! so never a live writer's).
 
 use crate::fingerprint::Fingerprint;
 use bytemuck::{Pod, Zeroable};
@@ -193,6 +195,8 @@ column!([glam::Vec3; 3], Scalar::F32, 9);
 column!([glam::Vec2; 3], Scalar::F32, 6);
 // Opaque fixed-size records (a BVH node is 80 bytes).
 column!([u8; 80], Scalar::U8, 80);
+// 8-bit RGBA texels.
+column!([u8; 4], Scalar::U8, 4);
 
 /// The archive kinds of the pipeline (DESIGN.md §1).
 #[repr(u32)]
@@ -394,6 +398,11 @@ impl<'a> ArchiveWriter<'a> {
         self.push(name, T::SCALAR, T::COMPONENTS, data.len() as u64, Cow::Borrowed(bytemuck::cast_slice(data)));
     }
 
+    /// A column assembled for the archive (copied, not borrowed).
+    pub fn column_owned<T: Column>(&mut self, name: &str, data: &[T]) {
+        self.push(name, T::SCALAR, T::COMPONENTS, data.len() as u64, Cow::Owned(bytemuck::cast_slice(data).to_vec()));
+    }
+
     pub fn text(&mut self, name: &str, text: &str) {
         self.push(name, Scalar::Text, 1, 1, Cow::Owned(text.as_bytes().to_vec()));
     }
@@ -501,8 +510,28 @@ impl<'a> ArchiveWriter<'a> {
         };
         std::fs::create_dir_all(&dir).map_err(io)?;
         let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp =
-            tempfile::Builder::new().prefix(&format!(".{file_name}.")).suffix(".tmp").tempfile_in(&dir).map_err(io)?;
+        let prefix = format!(".{file_name}.");
+        remove_stale_temporaries(&dir, &prefix);
+        let tmp = loop {
+            let mut builder = tempfile::Builder::new();
+            builder.prefix(&prefix).suffix(TEMP_SUFFIX).rand_bytes(TEMP_RAND_LEN);
+            // tempfile creates 0600 files and the rename keeps the mode; an archive is
+            // shared data (a bake read by every shot's render), so 0666 less the umask.
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                builder.permissions(std::fs::Permissions::from_mode(0o666));
+            }
+            let tmp = builder.tempfile_in(&dir).map_err(io)?;
+            // Locked until this process exits or drops it, so that another writer's
+            // clean-up leaves it alone. Best effort: where the file system has no locks,
+            // nobody can lock it to remove it either.
+            let _ = tmp.as_file().lock();
+            // Another writer may have removed it between its creation and our lock.
+            if is_same_file(tmp.path(), tmp.as_file()) {
+                break tmp;
+            }
+        };
         let mut out = BufWriter::with_capacity(1 << 20, tmp.as_file());
         let len = self.write_to(&mut out).map_err(io)?;
         out.flush().map_err(io)?;
@@ -511,6 +540,69 @@ impl<'a> ArchiveWriter<'a> {
         tmp.persist(path).map_err(|e| io(e.error))?;
         Ok(len)
     }
+}
+
+const TEMP_SUFFIX: &str = ".tmp";
+const TEMP_RAND_LEN: usize = 6;
+
+/// Removes the temporaries `PREFIX` + 6 random alphanumerics + `.tmp` in `dir` that a
+/// killed writer left behind. A live writer holds a lock on its temporary, so only those
+/// whose lock can be taken (their writer is gone) are removed; errors are ignored (an
+/// unremovable temporary is harmless: no reader opens it and new names are random).
+fn remove_stale_temporaries(dir: &Path, prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let Some(middle) = name.strip_prefix(prefix).and_then(|r| r.strip_suffix(TEMP_SUFFIX)) else {
+            continue;
+        };
+        if middle.len() != TEMP_RAND_LEN || !middle.bytes().all(|b| b.is_ascii_alphanumeric()) {
+            continue;
+        }
+        let path = entry.path();
+        let Ok(file) = File::open(&path) else { continue };
+        if file.try_lock().is_ok() && is_same_file(&path, &file) {
+            let _ = std::fs::remove_file(&path);
+        }
+    }
+}
+
+/// Whether `path` still names the open `file` (not removed or replaced meanwhile).
+#[cfg(unix)]
+fn is_same_file(path: &Path, file: &File) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::symlink_metadata(path), file.metadata()) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn is_same_file(path: &Path, _file: &File) -> bool {
+    path.exists()
+}
+
+/// Recomputes the payload and header checksums of an archive held in memory, in place,
+/// so that deliberately corrupted bytes get past both checksums to the structural
+/// checks behind them (corruption tests, fuzz targets). Leaves `bytes` as they are where
+/// the header or section table does not fit; a payload offset past the end leaves the
+/// payload checksum alone.
+#[doc(hidden)]
+pub fn reseal(bytes: &mut [u8]) {
+    if bytes.len() < HEADER_SIZE {
+        return;
+    }
+    let mut h: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_SIZE]);
+    let table_end = (h.section_count as usize).saturating_mul(SECTION_ENTRY_SIZE).saturating_add(HEADER_SIZE);
+    if table_end > bytes.len() {
+        return;
+    }
+    if let Some(payload) = usize::try_from(h.payload_offset).ok().and_then(|o| bytes.get(o..)) {
+        h.payload_checksum = xxh3_64(payload);
+    }
+    h.header_checksum = header_checksum(&h, &bytes[HEADER_SIZE..table_end]);
+    bytes[..HEADER_SIZE].copy_from_slice(bytemuck::bytes_of(&h));
 }
 
 fn header_checksum(header: &Header, table: &[u8]) -> u64 {
@@ -944,5 +1036,41 @@ mod tests {
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names, vec![std::ffi::OsString::from("x.pbgi")]);
         assert_eq!(Archive::open(&p, &OpenOptions::default()).unwrap().column::<u32>("id").unwrap(), &data);
+    }
+
+    #[test]
+    fn a_write_removes_stale_temporaries_of_its_name_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let name = |n: &str| dir.path().join(n);
+        // A killed writer's leftover, a live writer's (locked) temporary, and files that
+        // only look alike.
+        for n in [".x.pbgi.abc123.tmp", ".x.pbgi.live01.tmp", ".x.pbgi.abc1234.tmp", ".y.pbgi.abc123.tmp", "x.tmp"] {
+            std::fs::write(name(n), b"partial").unwrap();
+        }
+        let live = File::open(name(".x.pbgi.live01.tmp")).unwrap();
+        live.lock().unwrap();
+        let prov = Provenance { inputs: vec![] };
+        let w = ArchiveWriter::new(ArchiveKind::Surfels, "t", "0", Fingerprint::default(), "", &prov).unwrap();
+        w.write_atomic(&name("x.pbgi")).unwrap();
+        let mut names: Vec<_> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        names.sort();
+        assert_eq!(names, [".x.pbgi.abc1234.tmp", ".x.pbgi.live01.tmp", ".y.pbgi.abc123.tmp", "x.pbgi", "x.tmp"]);
+        drop(live);
+        w.write_atomic(&name("x.pbgi")).unwrap();
+        assert!(!name(".x.pbgi.live01.tmp").exists(), "an unlocked leftover survives");
+    }
+
+    #[test]
+    fn reseal_makes_edited_bytes_pass_both_checksums() {
+        let mut bytes = sample(6);
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        bytes[HEADER_SIZE + 20] ^= 1;
+        assert!(open_bytes(&bytes, &OpenOptions::default()).is_err());
+        reseal(&mut bytes);
+        bytes[HEADER_SIZE + 20] ^= 1;
+        reseal(&mut bytes);
+        assert!(open_bytes(&bytes, &OpenOptions::default()).is_ok());
     }
 }

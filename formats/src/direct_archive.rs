@@ -110,7 +110,19 @@ pub struct DirectArchive {
 
 impl DirectArchive {
     pub fn open(path: &Path, opts: &OpenOptions) -> Result<Self, ArchiveError> {
-        let archive = Archive::open_kind(path, ArchiveKind::Direct, opts)?;
+        Self::open_archive(Archive::open_kind(path, ArchiveKind::Direct, opts)?)
+    }
+
+    /// Validates an already opened container as a direct archive (what [`Self::open`]
+    /// does after opening the file; fuzzing and tests open bytes in memory).
+    pub fn open_archive(archive: Archive) -> Result<Self, ArchiveError> {
+        if archive.kind() != ArchiveKind::Direct {
+            return Err(ArchiveError::WrongKind {
+                path: archive.path().to_owned(),
+                found: archive.kind(),
+                expected: ArchiveKind::Direct,
+            });
+        }
         let info = archive.meta_owned::<DirectInfo>("info")?;
         let d = DirectArchive { archive, info };
         d.validate()?;

@@ -37,6 +37,13 @@ pub fn summarize(a: &Archive) -> Summary {
             if let Ok(l) = a.meta::<Vec<crate::stored::StoredLight>>("lights") {
                 s.facts.push(("lights".into(), l.len().to_string()));
             }
+            if let Ok(t) = a.meta::<Vec<crate::stored::StoredTexture>>("textures")
+                && !t.is_empty()
+            {
+                let texels: u64 =
+                    t.iter().map(|t| u64::from(t.width.to_native()) * u64::from(t.height.to_native())).sum();
+                s.facts.push(("textures".into(), format!("{} ({:.1} M texels)", t.len(), texels as f64 * 1e-6)));
+            }
             if let (Ok(m), Ok(tri_material)) =
                 (a.meta::<Vec<crate::stored::StoredMaterial>>("materials"), a.column::<u32>("tri_material"))
             {

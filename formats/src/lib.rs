@@ -28,6 +28,7 @@ pub mod scene_load;
 pub mod shots;
 pub mod stored;
 pub mod surfels_archive;
+pub mod texture_load;
 mod toml_reader;
 pub mod tree_archive;
 

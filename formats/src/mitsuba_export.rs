@@ -2,7 +2,8 @@
 //! triangles as binary PLY meshes, one per material, so that an independent renderer
 //! can check pbgi's conventions (units, linear RGB, light radiance, camera axes).
 //!
-//! The mapping (exact unless marked ≈; every ≈ and every loss comes with a warning):
+//! The mapping (exact unless marked ≈; every ≈ and every loss comes with a warning;
+//! textures are not exported yet, a warning per textured material says so):
 //!
 //! - Triangles: world space as pbgi loaded them (transforms applied), vertices shared
 //!   where position and normal agree. Flat meshes (every vertex normal equal to the face
@@ -237,6 +238,12 @@ fn bsdf_body(out: &mut String, indent: &str, id: Option<&str>, m: &Material, war
 /// Writes the material as a top-level BSDF with `id`.
 fn bsdf(out: &mut String, id: &str, m: &Material, warnings: &mut Vec<String>) {
     let _ = writeln!(out, "    <!-- material `{}`: pbgi {} -->", comment(&m.name), m.kind.name());
+    if m.diffuse_texture.is_some() || m.alpha_texture.is_some() {
+        warnings.push(format!(
+            "material `{}`: its textures (map_Kd, map_d) are not exported; Mitsuba shades it with Kd",
+            m.name
+        ));
+    }
     let wrap = m.two_sided && !matches!(m.kind, MaterialKind::Dielectric { .. });
     if wrap {
         let _ = writeln!(out, "    <bsdf type=\"twosided\" id=\"{id}\">");
@@ -564,6 +571,8 @@ mod tests {
             specular: Rgb::splat(0.2),
             emission: Rgb::ZERO,
             two_sided: false,
+            diffuse_texture: None,
+            alpha_texture: None,
         }
     }
 

@@ -17,15 +17,16 @@
 use crate::container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions, Provenance};
 use crate::fingerprint::Fingerprint;
 use crate::scene_desc::GatherSettings;
-use crate::stored::{StoredLight, StoredMaterial};
+use crate::stored::{StoredLight, StoredMaterial, StoredTexture};
 use pbgi::bake::BakeParams;
 use pbgi::direct_light::SampleCounts;
 use pbgi::light::Light;
 use pbgi::material::Material;
 use pbgi::scene::{Scene, Triangles};
+use pbgi::texture::{Texel, Texture};
 use std::path::Path;
 
-pub const VERSION: u32 = 4;
+pub const VERSION: u32 = 5;
 
 #[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
 pub struct SceneInfo {
@@ -123,6 +124,7 @@ pub fn build<'a>(
     creator_version: &str,
 ) -> Result<ArchiveWriter<'a>, ArchiveError> {
     let scene = contents.scene;
+    let texels: Vec<pbgi::texture::Texel> = scene.textures.iter().flat_map(|t| t.texels.iter().copied()).collect();
     let mut w = ArchiveWriter::new(ArchiveKind::Scene, creator, creator_version, fingerprint, params, provenance)?;
     w.column("tri_position", &scene.mesh.positions);
     w.column("tri_normal", &scene.mesh.normals);
@@ -131,6 +133,14 @@ pub fn build<'a>(
     let materials: Vec<StoredMaterial> = scene.materials.iter().map(StoredMaterial::from_material).collect();
     let lights: Vec<StoredLight> = scene.lights.iter().map(StoredLight::from_light).collect();
     w.meta("materials", &materials)?;
+    let mut first = 0u64;
+    let mut stored_textures = Vec::with_capacity(scene.textures.len());
+    for t in &scene.textures {
+        stored_textures.push(StoredTexture { name: t.name.clone(), width: t.width, height: t.height, first });
+        first += t.texels.len() as u64;
+    }
+    w.meta("textures", &stored_textures)?;
+    w.column_owned("texel", &texels);
     w.meta("lights", &lights)?;
     w.column("bvh_node", contents.bvh_nodes);
     w.meta("settings", &contents.settings)?;
@@ -143,6 +153,8 @@ pub fn build<'a>(
 pub struct SceneArchive {
     pub archive: Archive,
     pub materials: Vec<Material>,
+    /// The texture table: name, size and first texel of each.
+    pub textures: Vec<StoredTexture>,
     pub lights: Vec<Light>,
     pub settings: BakeSettings,
     pub gather: GatherSettings,
@@ -164,13 +176,14 @@ impl SceneArchive {
             .map(|l| l.to_light())
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| archive.invalid(e))?;
+        let textures = archive.meta_owned::<Vec<StoredTexture>>("textures")?;
         let info = archive.meta_owned::<SceneInfo>("info")?;
         let settings = archive.meta_owned::<BakeSettings>("settings")?;
         let gather = archive.meta_owned::<StoredGatherSettings>("gather")?.to_settings();
         if !(2..=256).contains(&gather.params.resolution) || !gather.params.max_solid_angle.is_finite() {
             return Err(archive.invalid("gather settings out of range"));
         }
-        let s = SceneArchive { archive, materials, lights, settings, gather, info };
+        let s = SceneArchive { archive, materials, textures, lights, settings, gather, info };
         s.validate()?;
         Ok(s)
     }
@@ -191,8 +204,23 @@ impl SceneArchive {
     }
 
     /// A ray caster over the stored triangles and BVH.
+    /// The textures' texels (validated on open, so every entry is in range).
+    pub fn texture_views(&self) -> Vec<Texture<'_>> {
+        let texels = self.archive.column::<Texel>("texel").unwrap_or(&[]);
+        self.textures
+            .iter()
+            .filter_map(|t| {
+                let n = u64::from(t.width) * u64::from(t.height);
+                let s = texels.get(t.first as usize..(t.first + n) as usize)?;
+                Texture::new(t.width, t.height, s).ok()
+            })
+            .collect()
+    }
+
+    /// A ray caster over the scene, cut-out masks applied.
     pub fn ray_caster(&self) -> pbgi::raycast::RayCaster<'_> {
         pbgi::raycast::RayCaster::new(self.bvh_nodes(), self.triangles())
+            .with_cutouts(&self.materials, &self.texture_views())
     }
 
     fn validate(&self) -> Result<(), ArchiveError> {
@@ -211,6 +239,24 @@ impl SceneArchive {
         let count = self.materials.len();
         if let Some((t, m)) = material.iter().enumerate().find(|&(_, &m)| m as usize >= count) {
             return Err(a.invalid(format!("triangle {t} names material {m} of {count}")));
+        }
+        let texels = a.column::<Texel>("texel")?.len() as u64;
+        for (i, t) in self.textures.iter().enumerate() {
+            let n = u64::from(t.width) * u64::from(t.height);
+            if n == 0 || t.first.checked_add(n).is_none_or(|end| end > texels) {
+                return Err(a.invalid(format!(
+                    "texture {i} (`{}`, {}×{} from texel {}) does not fit the {texels} texels",
+                    t.name, t.width, t.height, t.first
+                )));
+            }
+        }
+        let textures = self.textures.len();
+        for m in &self.materials {
+            for slot in [m.diffuse_texture, m.alpha_texture].into_iter().flatten() {
+                if slot as usize >= textures {
+                    return Err(a.invalid(format!("material `{}` names texture {slot} of {textures}", m.name)));
+                }
+            }
         }
         let nodes = a.column::<[u8; 80]>("bvh_node")?;
         let cast: Result<&[pbgi::raycast::CwBvhNode], _> = bytemuck::try_cast_slice(nodes);

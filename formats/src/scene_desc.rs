@@ -49,6 +49,8 @@ pub struct SceneDesc {
     pub name: String,
     /// MTL `Ke` makes triangles area lights (default true).
     pub mtl_emitters: bool,
+    /// MTL `map_Kd` and `map_d` textures are loaded (default true; false shades with `Kd`).
+    pub textures: bool,
     pub geometry: Vec<GeometryDesc>,
     pub materials: Vec<MaterialOverride>,
     pub lights: Vec<Light>,
@@ -96,14 +98,15 @@ impl SceneDesc {
         let dir = path.parent().map(Path::to_owned).unwrap_or_default();
 
         let default_name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
-        let (name, mtl_emitters) = match root.table("scene")? {
+        let (name, mtl_emitters, textures) = match root.table("scene")? {
             Some(t) => {
                 let name = t.string("name")?.unwrap_or(default_name);
                 let emitters = t.bool("mtl_emitters")?.unwrap_or(true);
-                t.finish(&["name", "mtl_emitters"])?;
-                (name, emitters)
+                let textures = t.bool("textures")?.unwrap_or(true);
+                t.finish(&["name", "mtl_emitters", "textures"])?;
+                (name, emitters, textures)
             }
-            None => (default_name, true),
+            None => (default_name, true, true),
         };
 
         let geometry = root.tables("geometry")?.iter().map(|g| geometry(g, &dir)).collect::<Result<Vec<_>, _>>()?;
@@ -137,6 +140,7 @@ impl SceneDesc {
             path: path.to_owned(),
             name,
             mtl_emitters,
+            textures,
             geometry,
             materials,
             lights,
@@ -179,11 +183,40 @@ fn geometry(t: &TableReader<'_, '_>, dir: &Path) -> Result<GeometryDesc, DescErr
         None => Quat::IDENTITY,
     };
     t.finish(&["obj", "translate", "rotate", "scale"])?;
+    let obj = expand_variables(&obj).map_err(|m| t.error("obj", m))?;
     Ok(GeometryDesc {
         obj: dir.join(obj),
         transform: Affine3A::from_scale_rotation_translation(scale, rotation, translate),
         line: t.line(),
     })
+}
+
+/// Expands `${NAME}` and `${NAME:-default}` from the environment (so that a scene can
+/// name data kept outside the project, e.g. `${PBGI_SPONZA:-../data}/sponza.obj`).
+pub fn expand_variables(text: &str) -> Result<String, String> {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find("${") {
+        out.push_str(&rest[..start]);
+        let after = &rest[start + 2..];
+        let end = after.find('}').ok_or_else(|| format!("`{text}`: `${{` without a closing `}}`"))?;
+        let inner = &after[..end];
+        let (name, default) = match inner.split_once(":-") {
+            Some((n, d)) => (n, Some(d)),
+            None => (inner, None),
+        };
+        if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Err(format!("`{text}`: `${{{inner}}}` is not a variable name"));
+        }
+        match (std::env::var(name), default) {
+            (Ok(v), _) if !v.is_empty() => out.push_str(&v),
+            (_, Some(d)) => out.push_str(d),
+            _ => return Err(format!("`{text}`: environment variable {name} is not set; set it to the data folder")),
+        }
+        rest = &after[end + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
 }
 
 const MATERIAL_KINDS: &str = "diffuse, glossy, mirror, conductor, dielectric";
@@ -396,6 +429,19 @@ mod tests {
     const MINIMAL: &str = "[[geometry]]\nobj = \"box.obj\"\n";
 
     #[test]
+    fn obj_paths_expand_environment_variables() {
+        // SAFETY: only this test reads or writes these variable names.
+        unsafe { std::env::set_var("PBGI_TEST_DATA_DIR", "/data/x") };
+        assert_eq!(expand_variables("${PBGI_TEST_DATA_DIR}/a.obj").unwrap(), "/data/x/a.obj");
+        assert_eq!(expand_variables("${PBGI_TEST_UNSET_VAR:-../d}/a.obj").unwrap(), "../d/a.obj");
+        assert_eq!(expand_variables("plain.obj").unwrap(), "plain.obj");
+        let e = expand_variables("${PBGI_TEST_UNSET_VAR}/a.obj").unwrap_err();
+        assert!(e.contains("PBGI_TEST_UNSET_VAR is not set"), "{e}");
+        assert!(expand_variables("${oops").is_err());
+        assert!(expand_variables("${a b}").is_err());
+    }
+
+    #[test]
     fn minimal_scene_takes_defaults() {
         let d = parse(MINIMAL).unwrap();
         assert_eq!(d.name, "box");
@@ -467,6 +513,7 @@ resolution = 24
         let d = parse(src).unwrap();
         assert_eq!(d.name, "demo");
         assert!(!d.mtl_emitters);
+        assert!(d.textures);
         let p = d.geometry[0].transform.transform_point3(Vec3::new(1.0, 0.0, 0.0));
         assert!((p - Vec3::new(1.0, 2.0, 1.0)).length() < 1e-5, "{p}");
         assert_eq!(d.materials.len(), 2);

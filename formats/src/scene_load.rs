@@ -5,12 +5,17 @@
 //! absent); `illum` 4, 6 or 7 → dielectric (IOR `Ni`, 1.5 if absent); anything else →
 //! diffuse with `Kd` (grey 0.5 if absent). `Ke` is emission (unless `mtl_emitters` is
 //! false). Materials of the same name in several MTLs are one material (the first wins).
+//! `map_Kd` (reflectance) and `map_d` (cut-out mask) textures are loaded relative to their
+//! MTL file, each file once ([`crate::texture_load`]), unless `[scene] textures = false`;
+//! a texture that cannot be read or decoded is a warning naming it, and the material falls
+//! back to `Kd` (or to no cut-out).
 
 use crate::container::InputRecord;
 use crate::fingerprint::{self, Fingerprint, Fingerprinter};
 use crate::obj::{self, NO_MATERIAL, ObjError};
 use crate::scene_archive::SceneInfo;
 use crate::scene_desc::{MaterialOverride, SceneDesc};
+use crate::texture_load::{self, TextureUse};
 use crate::toml_reader::DescError;
 use pbgi::Rgb;
 use pbgi::bounds::Aabb;
@@ -45,8 +50,14 @@ pub struct LoadedScene {
 
 /// Reads `scene.toml` at `path` and everything it names.
 pub fn load(path: &Path) -> Result<LoadedScene, SceneLoadError> {
+    load_with(path, false)
+}
+
+/// [`load`], with `no_textures` overriding `[scene] textures` (MTL `Kd` alone).
+pub fn load_with(path: &Path, no_textures: bool) -> Result<LoadedScene, SceneLoadError> {
     let src = crate::toml_reader::read_text(path)?;
-    let desc = SceneDesc::parse(path, &src)?;
+    let mut desc = SceneDesc::parse(path, &src)?;
+    desc.textures &= !no_textures;
 
     let mut inputs = vec![InputRecord {
         role: "scene.toml".into(),
@@ -57,6 +68,7 @@ pub fn load(path: &Path) -> Result<LoadedScene, SceneLoadError> {
     let mut mtl_sources: Vec<PathBuf> = Vec::new();
     let mut warnings = Vec::new();
     let mut degenerate = 0;
+    let mut textures = TextureTable::default();
     for g in &desc.geometry {
         let geo = obj::load(&g.obj, &g.transform)?;
         for (i, (file, bytes)) in geo.files.iter().enumerate() {
@@ -73,9 +85,28 @@ pub fn load(path: &Path) -> Result<LoadedScene, SceneLoadError> {
             let id = match scene.materials.iter().position(|e| e.name == m.name) {
                 Some(id) => id,
                 None => {
-                    scene.materials.push(from_mtl(m, desc.mtl_emitters).map_err(|reason| {
+                    let mut material = from_mtl(m, desc.mtl_emitters).map_err(|reason| {
                         SceneLoadError::BadMaterial { mtl: mtl_file.clone(), name: m.name.clone(), reason }
-                    })?);
+                    })?;
+                    if desc.textures {
+                        let dir = mtl_file.parent().unwrap_or(Path::new(""));
+                        let mut slot = |name: &Option<String>, key: &str, usage: TextureUse| {
+                            let name = name.as_deref()?;
+                            textures.get(
+                                dir,
+                                name,
+                                usage,
+                                &m.name,
+                                key,
+                                &mut scene.textures,
+                                &mut inputs,
+                                &mut warnings,
+                            )
+                        };
+                        material.diffuse_texture = slot(&m.diffuse_texture, "map_Kd", TextureUse::Colour);
+                        material.alpha_texture = slot(&m.dissolve_texture, "map_d", TextureUse::Mask);
+                    }
+                    scene.materials.push(material);
                     mtl_sources.push(mtl_file.clone());
                     scene.materials.len() - 1
                 }
@@ -145,6 +176,64 @@ pub fn load(path: &Path) -> Result<LoadedScene, SceneLoadError> {
     Ok(LoadedScene { desc, scene, info, inputs, inputs_fingerprint: fp.finish(), warnings })
 }
 
+/// The textures loaded so far, by file and use (materials often share one).
+#[derive(Default)]
+struct TextureTable {
+    loaded: Vec<(PathBuf, TextureUse, Option<u32>)>,
+}
+
+impl TextureTable {
+    /// The index of texture `name` (relative to the MTL's folder `dir`) for `usage`,
+    /// loading it on first use; `None`, with a warning, when it cannot be loaded.
+    #[allow(clippy::too_many_arguments)]
+    fn get(
+        &mut self,
+        dir: &Path,
+        name: &str,
+        usage: TextureUse,
+        material: &str,
+        key: &str,
+        out: &mut Vec<pbgi::texture::TextureImage>,
+        inputs: &mut Vec<InputRecord>,
+        warnings: &mut Vec<String>,
+    ) -> Option<u32> {
+        // MTL files written on Windows use backslashes.
+        let path = dir.join(name.trim().replace('\\', "/"));
+        if let Some((_, _, id)) = self.loaded.iter().find(|(p, u, _)| *p == path && *u == usage) {
+            return *id;
+        }
+        let fallback = match usage {
+            TextureUse::Colour => "shading with its Kd",
+            TextureUse::Mask => "without the cut-out",
+        };
+        let id = match std::fs::read(&path) {
+            Err(e) => {
+                warnings.push(format!("material `{material}`: {key} {}: {e}; {fallback}", path.display()));
+                None
+            }
+            Ok(bytes) => {
+                inputs.push(InputRecord {
+                    role: "texture".into(),
+                    path: path.display().to_string(),
+                    fingerprint: fingerprint::of_bytes(&bytes).0,
+                });
+                match texture_load::load(&path, &bytes, usage) {
+                    Ok(t) => {
+                        out.push(t);
+                        Some(out.len() as u32 - 1)
+                    }
+                    Err(e) => {
+                        warnings.push(format!("material `{material}`: {key} {}: {e}; {fallback}", path.display()));
+                        None
+                    }
+                }
+            }
+        };
+        self.loaded.push((path, usage, id));
+        id
+    }
+}
+
 fn rgb(v: Option<[f32; 3]>) -> Option<Rgb> {
     v.map(Rgb::from_array)
 }
@@ -173,7 +262,16 @@ fn from_mtl(m: &tobj::Material, emitters: bool) -> Result<Material, String> {
         _ => MaterialKind::Diffuse,
     };
     let specular = if kind == MaterialKind::Mirror && m.specular.is_none() { Rgb::ONE } else { specular };
-    Ok(Material { name: m.name.clone(), kind, diffuse, specular, emission, two_sided: false })
+    Ok(Material {
+        name: m.name.clone(),
+        kind,
+        diffuse,
+        specular,
+        emission,
+        two_sided: false,
+        diffuse_texture: None,
+        alpha_texture: None,
+    })
 }
 
 fn apply_override(materials: &mut [Material], o: &MaterialOverride, scene_file: &Path) -> Result<(), DescError> {

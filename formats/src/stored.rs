@@ -22,6 +22,22 @@ pub struct StoredMaterial {
     pub specular: [f32; 3],
     pub emission: [f32; 3],
     pub two_sided: u32,
+    /// Index into the scene's texture table, or [`NO_TEXTURE`].
+    pub diffuse_texture: u32,
+    pub alpha_texture: u32,
+}
+
+/// A texture slot that names no texture.
+pub const NO_TEXTURE: u32 = u32::MAX;
+
+/// One texture of a scene archive: its texels are `width × height` entries of the
+/// `texel` column from `first` on.
+#[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
+pub struct StoredTexture {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    pub first: u64,
 }
 
 #[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
@@ -70,6 +86,8 @@ impl StoredMaterial {
             specular: m.specular.to_array(),
             emission: m.emission.to_array(),
             two_sided: u32::from(m.two_sided),
+            diffuse_texture: m.diffuse_texture.unwrap_or(NO_TEXTURE),
+            alpha_texture: m.alpha_texture.unwrap_or(NO_TEXTURE),
         }
     }
 }
@@ -97,6 +115,8 @@ impl ArchivedStoredMaterial {
             specular: rgb(&self.specular),
             emission: rgb(&self.emission),
             two_sided: self.two_sided.to_native() != 0,
+            diffuse_texture: Some(self.diffuse_texture.to_native()).filter(|&t| t != NO_TEXTURE),
+            alpha_texture: Some(self.alpha_texture.to_native()).filter(|&t| t != NO_TEXTURE),
         };
         let finite = m.diffuse.is_finite()
             && m.specular.is_finite()

@@ -91,7 +91,19 @@ pub struct TreeArchive {
 
 impl TreeArchive {
     pub fn open(path: &Path, opts: &OpenOptions) -> Result<Self, ArchiveError> {
-        let archive = Archive::open_kind(path, ArchiveKind::Tree, opts)?;
+        Self::open_archive(Archive::open_kind(path, ArchiveKind::Tree, opts)?)
+    }
+
+    /// Validates an already opened container as a tree archive (what [`Self::open`]
+    /// does after opening the file; fuzzing and tests open bytes in memory).
+    pub fn open_archive(archive: Archive) -> Result<Self, ArchiveError> {
+        if archive.kind() != ArchiveKind::Tree {
+            return Err(ArchiveError::WrongKind {
+                path: archive.path().to_owned(),
+                found: archive.kind(),
+                expected: ArchiveKind::Tree,
+            });
+        }
         let info = archive.meta_owned::<TreeInfo>("info")?;
         let t = TreeArchive { archive, info };
         t.validate_structure()?;

@@ -22,7 +22,7 @@ use xxhash_rust::xxh3::xxh3_64;
 
 /// (kind, version the hash was recorded at, xxh3-64 of the canonical bytes).
 const FROZEN: &[(ArchiveKind, u32, u64)] = &[
-    (ArchiveKind::Scene, 4, 0x90c72e23440b1c7d),
+    (ArchiveKind::Scene, 5, 0x5254bc6249aebf02),
     (ArchiveKind::Surfels, 1, 0xae6e4185ba799c17),
     (ArchiveKind::Direct, 1, 0x2cfdb1a05388404f),
     (ArchiveKind::Tree, 1, 0xa131702de5496aa8),
@@ -43,7 +43,18 @@ fn canonical_scene() -> Scene {
     glossy.kind = MaterialKind::Glossy { lobe: Lobe::Ggx { roughness: 0.25 } };
     glossy.specular = Rgb::splat(0.04);
     glossy.emission = Rgb::new(1.0, 2.0, 3.0);
+    glossy.diffuse_texture = Some(0);
+    glossy.alpha_texture = Some(1);
     s.materials = vec![Material::default_diffuse("white"), glossy];
+    s.textures = vec![
+        pbgi::texture::TextureImage {
+            name: "colour.png".into(),
+            width: 2,
+            height: 1,
+            texels: vec![[1, 2, 3, 255], [4, 5, 6, 128]],
+        },
+        pbgi::texture::TextureImage { name: "mask.png".into(), width: 1, height: 1, texels: vec![[255, 255, 255, 0]] },
+    ];
     s.lights = vec![
         Light {
             name: "quad".into(),

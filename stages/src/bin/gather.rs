@@ -107,7 +107,14 @@ fn body(args: Args) -> anyhow::Result<()> {
     }
     let tree_view = tree.as_ref().map(|t| t.view());
     let gather_tree = tree_view.as_ref().map(pbgi::gather::GatherTree::new);
-    let refs = SceneRefs { caster: &caster, lights: &lights, materials: &scene.materials, tree: gather_tree.as_ref() };
+    let textures = scene.texture_views();
+    let refs = SceneRefs {
+        caster: &caster,
+        lights: &lights,
+        materials: &scene.materials,
+        textures: &textures,
+        tree: gather_tree.as_ref(),
+    };
     let load_s = load.elapsed().as_secs_f64();
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
 

@@ -82,9 +82,11 @@ fn body(args: Args) -> anyhow::Result<()> {
     let b = &scene.info;
     let radius = 0.5 * (glam::Vec3::from_array(b.bounds_max) - glam::Vec3::from_array(b.bounds_min)).length();
     let params = TraceParams { max_depth: (args.max_depth > 0).then_some(args.max_depth as u32), seed: args.seed };
+    let textures = scene.texture_views();
     let tracer = Tracer {
         caster: &caster,
         materials: &scene.materials,
+        textures: &textures,
         sampler: LightSampler::new(&lights, &caster, &scene.materials, radius.max(1e-6)),
         params,
     };

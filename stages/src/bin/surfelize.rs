@@ -4,6 +4,7 @@
 use anyhow::Context;
 use clap::Parser;
 use pbgi::surfelize::{SurfelDensity, surfelize};
+use pbgi::texture::{Shading, Texture};
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::fingerprint::Fingerprinter;
 use pbgi_formats::scene_archive::{BakeSettings, SceneContents, StoredGatherSettings};
@@ -36,6 +37,9 @@ struct Args {
     /// Candidates per surfel for sample elimination (overrides [bake] candidate_ratio).
     #[arg(long, value_name = "K")]
     candidate_ratio: Option<f32>,
+    /// Ignore the MTL textures (map_Kd, map_d): shade with Kd alone.
+    #[arg(long)]
+    no_textures: bool,
     /// Also write a make depfile listing every file the outputs depend on.
     #[arg(long, value_name = "FILE")]
     depfile: Option<PathBuf>,
@@ -50,7 +54,7 @@ fn main() -> ExitCode {
 
 fn body(args: Args) -> anyhow::Result<()> {
     let ui = Ui::new(STAGE, &args.common)?;
-    let loaded = scene_load::load(&args.scene)?;
+    let loaded = scene_load::load_with(&args.scene, args.no_textures)?;
     for w in &loaded.warnings {
         ui.warn(w);
     }
@@ -83,13 +87,19 @@ fn body(args: Args) -> anyhow::Result<()> {
     ));
 
     let progress = ui.progress();
-    let (surfels, stats) = surfelize(scene.mesh.view(), &scene.materials, &params, &progress)
+    let texture_views: Vec<Texture<'_>> = scene.textures.iter().map(|t| t.view()).collect();
+    let shading = Shading::new(&scene.materials, &texture_views);
+    let (surfels, stats) = surfelize(scene.mesh.view(), &shading, &params, &progress)
         .with_context(|| format!("{}: cannot sample surfels", args.scene.display()))?;
     drop(progress);
 
     let version = pbgi_formats::container::creator_version();
-    let scene_params =
-        format!("scene = {:?}\nmtl_emitters = {}\n", args.scene.display().to_string(), loaded.desc.mtl_emitters);
+    let scene_params = format!(
+        "scene = {:?}\nmtl_emitters = {}\ntextures = {}\n",
+        args.scene.display().to_string(),
+        loaded.desc.mtl_emitters,
+        loaded.desc.textures
+    );
     let scene_fp = Fingerprinter::new()
         .str("scene")
         .str(version)
@@ -155,9 +165,13 @@ fn body(args: Args) -> anyhow::Result<()> {
     ));
     let seconds = ui.elapsed_s();
     ui.summary(format!(
-        "{}: {} triangles, {} surfels (radius {:.5}) in {:.2} s ({:.2} M surfels/s) -> {} ({}), {} ({})",
+        "{}: {} triangles, {}{} surfels (radius {:.5}) in {:.2} s ({:.2} M surfels/s) -> {} ({}), {} ({})",
         loaded.desc.name,
         scene.mesh.len(),
+        match scene.textures.len() {
+            0 => String::new(),
+            n => format!("{n} textures, "),
+        },
         surfels.len(),
         stats.surfel_radius,
         seconds,

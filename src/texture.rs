@@ -1,0 +1,372 @@
+//! Textures: 8-bit colour maps (MTL `map_Kd`) and cut-out masks (MTL `map_d`), their
+//! lookups, and the per-hit reflectance of a textured material.
+//!
+//! **Storage.** Texels are kept as the files encode them, sRGB-encoded RGB plus a linear
+//! alpha in one byte each ([`Texel`]), rows from the top of the image (v = 1) down, so a
+//! scene's textures cost 4 bytes per texel in `scene.pbgi`. Colour is decoded to linear
+//! at lookup through a 256-entry table, *before* filtering (filtering sRGB values would
+//! darken edges).
+//!
+//! **Lookup** ([`Texture::bilinear`]): texture coordinates wrap (repeat), v points up
+//! (OBJ convention: v = 0 is the bottom row), bilinear between the four nearest texel
+//! centres (pbrt-v4 §10.4.3, with wrapping at the borders).
+//!
+//! **Footprint filtering** ([`Texture::disk_average`]): a surfel stands for a disk of
+//! its radius, so its reflectance is the texture's mean over the disk's image in texture
+//! space, not one point sample (which aliases whenever texels are smaller than surfels).
+//! The disk is mapped to texture space by the triangle's affine (u, v) map and averaged
+//! over stratified points of it (an R2 sequence through the concentric disk map), as many
+//! as the footprint covers texels (4 to [`MAX_FOOTPRINT_SAMPLES`]).
+//!
+//! **Material reflectance** ([`Shading`]): a `map_Kd` texture *replaces* `Kd`, as the
+//! Mitsuba scenes these OBJ files come from bind it (the MTL's `Kd` is then the untextured
+//! fallback, used with `--no-textures` or when the file is missing). A `map_d` mask cuts
+//! the surface away where its alpha is below ½ ([`CUTOUT_THRESHOLD`]): rays pass through
+//! there and surfelize puts no surfel there.
+
+use crate::Rgb;
+use crate::material::{Material, MaterialKind};
+use crate::sampling::r2;
+use glam::{Vec2, Vec3};
+use std::sync::LazyLock;
+
+/// One texel: sRGB-encoded red, green, blue and linear alpha (255 = opaque).
+pub type Texel = [u8; 4];
+
+/// Alpha below which a cut-out mask removes the surface.
+pub const CUTOUT_THRESHOLD: f32 = 0.5;
+
+/// Most points a footprint average takes.
+pub const MAX_FOOTPRINT_SAMPLES: usize = 64;
+
+/// The sRGB transfer function's inverse for every 8-bit code (IEC 61966-2-1).
+static SRGB_TO_LINEAR: LazyLock<[f32; 256]> = LazyLock::new(|| {
+    let mut t = [0.0f32; 256];
+    for (i, v) in t.iter_mut().enumerate() {
+        let c = i as f64 / 255.0;
+        *v = if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) } as f32;
+    }
+    t
+});
+
+/// Linear value of an sRGB-encoded byte.
+#[inline]
+pub fn srgb_to_linear(code: u8) -> f32 {
+    SRGB_TO_LINEAR[code as usize]
+}
+
+/// A texture as decoded from its file: the owned form surfelize writes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextureImage {
+    /// Where it came from (for messages and the Mitsuba export).
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    /// `width × height` texels, row by row from the top of the image.
+    pub texels: Vec<Texel>,
+}
+
+impl TextureImage {
+    pub fn view(&self) -> Texture<'_> {
+        Texture { width: self.width, height: self.height, texels: &self.texels }
+    }
+}
+
+/// A texture's texels, borrowed (from an archive or a [`TextureImage`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Texture<'a> {
+    pub width: u32,
+    pub height: u32,
+    pub texels: &'a [Texel],
+}
+
+/// A linear-RGB colour and an alpha.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sample {
+    pub colour: Rgb,
+    pub alpha: f32,
+}
+
+impl<'a> Texture<'a> {
+    /// A texture over `texels`, or why they do not make one.
+    pub fn new(width: u32, height: u32, texels: &'a [Texel]) -> Result<Self, String> {
+        if width == 0 || height == 0 {
+            return Err(format!("a {width}×{height} texture has no texels"));
+        }
+        if texels.len() as u64 != u64::from(width) * u64::from(height) {
+            return Err(format!("a {width}×{height} texture needs {} texels, not {}", width * height, texels.len()));
+        }
+        Ok(Texture { width, height, texels })
+    }
+
+    #[inline]
+    fn texel(&self, x: u32, y: u32) -> Texel {
+        // Row 0 is the top of the image, where v = 1.
+        let row = self.height - 1 - y;
+        self.texels.get((row * self.width + x) as usize).copied().unwrap_or([0, 0, 0, 255])
+    }
+
+    /// Bilinear lookup at `uv` (wrapping), in linear colour.
+    pub fn bilinear(&self, uv: Vec2) -> Sample {
+        let (w, h) = (self.width as f32, self.height as f32);
+        // Texel centres sit at (i + ½)/w; wrap after shifting by half a texel.
+        let x = uv.x * w - 0.5;
+        let y = uv.y * h - 0.5;
+        if !(x.is_finite() && y.is_finite()) {
+            return self.corner();
+        }
+        let (fx, fy) = (x.floor(), y.floor());
+        let (tx, ty) = (x - fx, y - fy);
+        let wrap = |i: f32, n: u32| -> u32 { (i.rem_euclid(n as f32) as u32).min(n - 1) };
+        let (x0, y0) = (wrap(fx, self.width), wrap(fy, self.height));
+        let (x1, y1) = ((x0 + 1) % self.width, (y0 + 1) % self.height);
+        let mut colour = Rgb::ZERO;
+        let mut alpha = 0.0;
+        for (xx, yy, wt) in
+            [(x0, y0, (1.0 - tx) * (1.0 - ty)), (x1, y0, tx * (1.0 - ty)), (x0, y1, (1.0 - tx) * ty), (x1, y1, tx * ty)]
+        {
+            let t = self.texel(xx, yy);
+            colour += wt * Rgb::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]));
+            alpha += wt * f32::from(t[3]) / 255.0;
+        }
+        Sample { colour, alpha }
+    }
+
+    fn corner(&self) -> Sample {
+        let t = self.texel(0, 0);
+        Sample {
+            colour: Rgb::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2])),
+            alpha: f32::from(t[3]) / 255.0,
+        }
+    }
+
+    /// The mean over a disk in texture space: centre `uv`, and the images `du`, `dv` of
+    /// the disk's two unit radii (so the disk is uv + x·du + y·dv for x² + y² ≤ 1).
+    pub fn disk_average(&self, uv: Vec2, du: Vec2, dv: Vec2) -> Sample {
+        let scale = Vec2::new(self.width as f32, self.height as f32);
+        // Texels the footprint covers: π·|du × dv| in texel units.
+        let (a, b) = (du * scale, dv * scale);
+        let texels = std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs();
+        let n = if texels.is_finite() { (texels.ceil() as usize).clamp(4, MAX_FOOTPRINT_SAMPLES) } else { 4 };
+        let mut sum = Sample::default();
+        for j in 0..n {
+            let d = crate::sampling::square_to_disk(r2(j as u64, Vec2::splat(0.5)));
+            let s = self.bilinear(uv + d.x * du + d.y * dv);
+            sum.colour += s.colour;
+            sum.alpha += s.alpha;
+        }
+        let inv = 1.0 / n as f32;
+        Sample { colour: sum.colour * inv, alpha: sum.alpha * inv }
+    }
+}
+
+/// The affine map from a triangle's plane to its texture coordinates: the (u, v) at a
+/// point and the images of two world-space directions in the plane.
+#[derive(Clone, Copy, Debug)]
+pub struct UvMap {
+    origin: Vec3,
+    uv0: Vec2,
+    /// d(uv)/d(position) along e1 and e2 (dual basis of the triangle's edges).
+    grad_u: Vec3,
+    grad_v: Vec3,
+}
+
+impl UvMap {
+    /// The map of the triangle `p` with texture coordinates `uv`; `None` if degenerate.
+    pub fn new(p: &[Vec3; 3], uv: &[Vec2; 3]) -> Option<UvMap> {
+        let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let det = d00 * d11 - d01 * d01;
+        if !(det > 0.0 && det.is_finite()) {
+            return None;
+        }
+        // Dual vectors: g1·e1 = 1, g1·e2 = 0 and g2·e1 = 0, g2·e2 = 1, both in the plane.
+        let g1 = (d11 * e1 - d01 * e2) / det;
+        let g2 = (d00 * e2 - d01 * e1) / det;
+        let (t1, t2) = (uv[1] - uv[0], uv[2] - uv[0]);
+        Some(UvMap { origin: p[0], uv0: uv[0], grad_u: t1.x * g1 + t2.x * g2, grad_v: t1.y * g1 + t2.y * g2 })
+    }
+
+    /// Texture coordinates at `q` (projected onto the triangle's plane).
+    pub fn at(&self, q: Vec3) -> Vec2 {
+        self.uv0 + self.apply(q - self.origin)
+    }
+
+    /// The image in texture space of the world-space displacement `d`.
+    pub fn apply(&self, d: Vec3) -> Vec2 {
+        Vec2::new(self.grad_u.dot(d), self.grad_v.dot(d))
+    }
+}
+
+/// A scene's materials with their textures: the reflectance and cut-out at a surface point.
+#[derive(Clone, Copy, Debug)]
+pub struct Shading<'a> {
+    pub materials: &'a [Material],
+    pub textures: &'a [Texture<'a>],
+}
+
+impl<'a> Shading<'a> {
+    pub fn new(materials: &'a [Material], textures: &'a [Texture<'a>]) -> Self {
+        Shading { materials, textures }
+    }
+
+    fn texture(&self, id: Option<u32>) -> Option<&Texture<'a>> {
+        id.and_then(|i| self.textures.get(i as usize))
+    }
+
+    /// The diffuse reflectance ρ of material `m` at texture coordinates `uv`.
+    pub fn diffuse(&self, m: &Material, uv: Vec2) -> Rgb {
+        match self.texture(m.diffuse_texture) {
+            Some(t) => t.bilinear(uv).colour,
+            None => m.diffuse,
+        }
+    }
+
+    /// The material `m` as the BSDF sees it at `uv` (its diffuse part textured).
+    pub fn at(&self, m: &Material, uv: Vec2) -> crate::bsdf::Bsdf {
+        let mut b = crate::bsdf::Bsdf::of(m);
+        if m.diffuse_texture.is_some() && matches!(m.kind, MaterialKind::Diffuse | MaterialKind::Glossy { .. }) {
+            b.diffuse = self.diffuse(m, uv);
+        }
+        b
+    }
+
+    /// Whether material `m` is cut away at `uv`.
+    #[inline]
+    pub fn cut_out(&self, m: &Material, uv: Vec2) -> bool {
+        self.texture(m.alpha_texture).is_some_and(|t| t.bilinear(uv).alpha < CUTOUT_THRESHOLD)
+    }
+
+    /// Whether any material has a cut-out mask (rays then test hits against them).
+    pub fn has_cutouts(&self) -> bool {
+        self.materials.iter().any(|m| self.texture(m.alpha_texture).is_some())
+    }
+
+    /// A surfel's reflectance: its material's, averaged over the disk of `radius` around
+    /// `position` with normal `normal` on the triangle `p` with texture coordinates `uv`.
+    pub fn surfel_reflectance(
+        &self,
+        m: &Material,
+        p: &[Vec3; 3],
+        uv: &[Vec2; 3],
+        position: Vec3,
+        normal: Vec3,
+        radius: f32,
+    ) -> Rgb {
+        let base = m.surfel_reflectance();
+        let Some(t) = self.texture(m.diffuse_texture) else { return base };
+        if !matches!(m.kind, MaterialKind::Diffuse | MaterialKind::Glossy { .. }) {
+            return base;
+        }
+        let Some(map) = UvMap::new(p, uv) else { return base };
+        let (tangent, bitangent) = normal.any_orthonormal_pair();
+        t.disk_average(map.at(position), map.apply(radius * tangent), map.apply(radius * bitangent)).colour
+    }
+
+    /// The alpha of the cut-out mask of `m` at `uv` (1 without a mask).
+    pub fn point_alpha(&self, m: &Material, uv: Vec2) -> f32 {
+        self.texture(m.alpha_texture).map_or(1.0, |t| t.bilinear(uv).alpha)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image(w: u32, h: u32, f: impl Fn(u32, u32) -> Texel) -> TextureImage {
+        let mut texels = Vec::new();
+        for row in 0..h {
+            for x in 0..w {
+                texels.push(f(x, row));
+            }
+        }
+        TextureImage { name: "t".into(), width: w, height: h, texels }
+    }
+
+    #[test]
+    fn srgb_table_matches_the_standard() {
+        assert_eq!(srgb_to_linear(0), 0.0);
+        assert_eq!(srgb_to_linear(255), 1.0);
+        // 188/255 ≈ 0.737 encodes about 0.5 linear.
+        assert!((srgb_to_linear(188) - 0.5029).abs() < 1e-3, "{}", srgb_to_linear(188));
+        assert!((srgb_to_linear(10) - 10.0 / 255.0 / 12.92).abs() < 1e-7);
+    }
+
+    #[test]
+    fn bilinear_hits_texel_centres_wraps_and_has_v_up() {
+        // 2×2: top row white, bottom row black; left column alpha 0.
+        let img = image(2, 2, |x, row| {
+            let c = if row == 0 { 255 } else { 0 };
+            [c, c, c, if x == 0 { 0 } else { 255 }]
+        });
+        let t = img.view();
+        // v = 0.75 is the centre of the top row (v up).
+        assert_eq!(t.bilinear(Vec2::new(0.25, 0.75)).colour, Rgb::ONE);
+        assert_eq!(t.bilinear(Vec2::new(0.75, 0.25)).colour, Rgb::ZERO);
+        // Halfway between rows: linear mean of 1 and 0.
+        assert!((t.bilinear(Vec2::new(0.25, 0.5)).colour.x - 0.5).abs() < 1e-6);
+        // Wrapping: v = 1.0 lies between the top row and (wrapped) bottom row.
+        assert!((t.bilinear(Vec2::new(0.25, 1.0)).colour.x - 0.5).abs() < 1e-6);
+        assert_eq!(t.bilinear(Vec2::new(3.25, -1.25)).colour, Rgb::ONE);
+        assert_eq!(t.bilinear(Vec2::new(0.25, 0.75)).alpha, 0.0);
+        assert_eq!(t.bilinear(Vec2::new(0.75, 0.75)).alpha, 1.0);
+        assert_eq!(t.bilinear(Vec2::new(f32::NAN, 0.0)).alpha, 0.0, "a NaN uv gives a texel, not a panic");
+    }
+
+    #[test]
+    fn disk_average_of_a_fine_checkerboard_is_its_mean() {
+        // 64×64 checkerboard of 0 and 1 (linear): a point sample is 0 or 1, the
+        // footprint average over many texels is near ½.
+        let img = image(64, 64, |x, y| if (x + y) % 2 == 0 { [255, 255, 255, 255] } else { [0, 0, 0, 255] });
+        let t = img.view();
+        let s = t.disk_average(Vec2::new(0.3, 0.6), Vec2::new(0.1, 0.0), Vec2::new(0.0, 0.1));
+        assert!((s.colour.x - 0.5).abs() < 0.1, "{}", s.colour.x);
+        // A footprint much smaller than a texel is the bilinear value.
+        let uv = Vec2::new(0.5 / 64.0, 0.5 / 64.0);
+        let tiny = t.disk_average(uv, Vec2::new(1e-6, 0.0), Vec2::new(0.0, 1e-6));
+        assert!((tiny.colour.x - t.bilinear(uv).colour.x).abs() < 1e-3);
+    }
+
+    #[test]
+    fn uv_map_reproduces_vertex_coordinates_and_extrapolates_linearly() {
+        let p = [Vec3::ZERO, Vec3::new(2.0, 0.0, 0.0), Vec3::new(0.0, 4.0, 0.0)];
+        let uv = [Vec2::new(0.1, 0.2), Vec2::new(0.9, 0.2), Vec2::new(0.1, 1.0)];
+        let m = UvMap::new(&p, &uv).unwrap();
+        for k in 0..3 {
+            assert!((m.at(p[k]) - uv[k]).length() < 1e-6);
+        }
+        assert!((m.at(Vec3::new(4.0, 0.0, 0.0)) - Vec2::new(1.7, 0.2)).length() < 1e-6);
+        assert!((m.apply(Vec3::Y) - Vec2::new(0.0, 0.2)).length() < 1e-6);
+        // Off-plane displacement has no effect.
+        assert!(m.apply(Vec3::Z).length() < 1e-6);
+        assert!(UvMap::new(&[Vec3::ZERO; 3], &uv).is_none());
+    }
+
+    #[test]
+    fn textured_materials_replace_kd_and_cut_out_below_half_alpha() {
+        let colour = image(1, 1, |_, _| [188, 188, 188, 255]);
+        let mask = image(2, 1, |x, _| [0, 0, 0, if x == 0 { 0 } else { 255 }]);
+        let textures = [colour.view(), mask.view()];
+        let mut m = Material::default_diffuse("m");
+        m.diffuse_texture = Some(0);
+        m.alpha_texture = Some(1);
+        let plain = Material::default_diffuse("plain");
+        let materials = [m.clone(), plain.clone()];
+        let s = Shading::new(&materials, &textures);
+        assert!((s.diffuse(&m, Vec2::ZERO).x - 0.5029).abs() < 1e-3);
+        assert_eq!(s.diffuse(&plain, Vec2::ZERO), plain.diffuse);
+        assert_eq!(s.at(&m, Vec2::ZERO).diffuse, s.diffuse(&m, Vec2::ZERO));
+        assert!(s.cut_out(&m, Vec2::new(0.25, 0.5)));
+        assert!(!s.cut_out(&m, Vec2::new(0.75, 0.5)));
+        assert!(!s.cut_out(&plain, Vec2::new(0.25, 0.5)));
+        assert!(s.has_cutouts());
+        let tri = [Vec3::ZERO, Vec3::X, Vec3::Y];
+        let uvs = [Vec2::ZERO, Vec2::X, Vec2::Y];
+        let r = s.surfel_reflectance(&m, &tri, &uvs, Vec3::new(0.2, 0.2, 0.0), Vec3::Z, 0.1);
+        assert!((r.x - 0.5029).abs() < 1e-3);
+        // A texture index out of range falls back to Kd rather than panicking.
+        let mut broken = plain.clone();
+        broken.diffuse_texture = Some(7);
+        assert_eq!(s.diffuse(&broken, Vec2::ZERO), plain.diffuse);
+    }
+}
