@@ -187,7 +187,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
     let frames = |params: &pbgi::render::RenderParams| -> Vec<Vec<Vec3>> {
         (0..10).map(|t| pbgi::render::render(&refs, &camera(t), params, &pbgi::progress::Silent).0.indirect).collect()
     };
-    let alone = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+    let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
     let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
     let (f_alone, f_shared) = (frames(&alone), frames(&shared));
     // The reference's own noise sets a floor: two references of different seeds.
@@ -220,7 +220,7 @@ fn gather_bench(quick: bool) {
         let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
         let baked = bake_for_gather(&loaded.scene, &caster, 100_000);
         let camera = Camera::look_at(Vec3::new(0.0, 0.0, 3.9), Vec3::ZERO, Vec3::Y, 39.3077, 512, 512);
-        let alone = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+        let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
         let t_alone =
             gather_run("cornell-box 100 k", &loaded.scene, &caster, &baked, &camera, &alone, "   goal <= 2 s");
@@ -235,6 +235,9 @@ fn gather_bench(quick: bool) {
         );
         println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
         flicker_bench(&loaded.scene, &caster, &baked);
+    }
+    if std::env::var("PBGI_BENCH_ONLY").is_ok_and(|o| o == "gather-cornell") {
+        return;
     }
     // Sponza at its standard view: 1280×720 at 1 M surfels, and a 320×180 crop of the
     // cost per receiver at 100 k, 1 M and 10 M surfels (should grow like log N).
@@ -271,7 +274,7 @@ fn gather_bench(quick: bool) {
         per_size.push((count, t));
         if count == 1_000_000 {
             let full = Camera::look_at(eye, target, up, fov_y, 1280, 720);
-            let alone = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+            let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
             let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
             let t_alone = gather_run("sponza 1 M", &loaded.scene, &caster, &baked, &full, &alone, "   goal <= 15 s");
             let t_shared =
@@ -294,9 +297,9 @@ fn main() {
     let threads = rayon::current_num_threads();
     println!("pbgi bench — {threads} threads, release build");
     let quick = std::env::var_os("PBGI_BENCH_QUICK").is_some();
-    // PBGI_BENCH_ONLY=gather runs the gather figures alone.
+    // PBGI_BENCH_ONLY=gather runs the gather figures alone (gather-cornell: without Sponza).
     let only = std::env::var("PBGI_BENCH_ONLY").unwrap_or_default();
-    if only == "gather" {
+    if only.starts_with("gather") {
         gather_bench(quick);
         return;
     }

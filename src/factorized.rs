@@ -56,7 +56,10 @@ pub struct FactorParams {
 
 impl Default for FactorParams {
     fn default() -> Self {
-        FactorParams { parallax: 0.05, max_receivers: 32, normal_cone_degrees: 30.0 }
+        // ε = 0.2 from a sweep on the Cornell box (512², σ 0.1, R 16, 4 spp, against a
+        // 4096-spp reference): 3.3× faster than per-receiver gathering for +0.3
+        // percentage points of mean relative error; 0.05 gave 2.0× for +0.2.
+        FactorParams { parallax: 0.2, max_receivers: 32, normal_cone_degrees: 30.0 }
     }
 }
 

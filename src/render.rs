@@ -40,7 +40,8 @@ pub struct RenderParams {
     /// Shadow rays per light per sample.
     pub light: SampleCounts,
     pub gather: GatherParams,
-    /// Factorized gathering ([`crate::factorized`]); `None` gathers every receiver alone.
+    /// Factorized gathering ([`crate::factorized`], the default); `None` gathers every
+    /// receiver alone.
     pub factorized: Option<FactorParams>,
     pub seed: u64,
 }
@@ -52,7 +53,7 @@ impl Default for RenderParams {
             filter: Filter::Box,
             light: SampleCounts { light: 4, sky: 16 },
             gather: GatherParams::default(),
-            factorized: None,
+            factorized: Some(FactorParams::default()),
             seed: 1,
         }
     }

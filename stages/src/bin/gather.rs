@@ -44,7 +44,8 @@ struct Args {
     #[arg(long, value_name = "SR", value_parser = |s: &str| cli::f32_in(s, 0.0, 6.3))]
     near_field: Option<f32>,
     /// Factorized gathering with this parallax tolerance ε (radians): receivers that see
-    /// alike share one traversal and one far-field microbuffer. Larger is faster.
+    /// alike share one traversal and one far-field microbuffer. Larger is faster
+    /// [default: scene.toml's `factorized`, else 0.2].
     #[arg(long, value_name = "EPS", conflicts_with = "per_receiver", value_parser = |s: &str| cli::f32_in(s, 1e-4, 1.0))]
     factorized: Option<f32>,
     /// Gather every receiver alone (overrides scene.toml's `factorized`).
