@@ -37,7 +37,7 @@
 //! (the receiver is nearer or farther by up to ρ). ε is the one setting that trades
 //! speed for error; `make report` sweeps it.
 
-use crate::gather::{self, GatherParams, GatherStats, GatherTree, NodeRecord};
+use crate::gather::{self, GatherParams, GatherStats, GatherTree};
 use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
 use glam::Vec3;
 use std::f32::consts::PI;
@@ -215,10 +215,6 @@ pub fn cluster_cut(
             } else {
                 gather::push_children(nodes, i, c, &mut children, &mut stack);
             }
-            continue;
-        }
-        let grown = NodeRecord { radius: r + rho, ..*n_i };
-        if gather::back_facing(&grown, v, d2) {
             continue;
         }
         let nearest = d - rho;

@@ -211,15 +211,10 @@ pub fn traverse(
             continue;
         }
         let d2 = v.length_squared();
-        if d2 > r * r {
-            if r * r < sigma_over_pi * d2 {
-                // (A back-facing cluster is dropped by its own splat.)
-                splat_cluster(tree, layout, mb, i, v, d2, stats);
-                continue;
-            }
-            if back_facing(n_i, v, d2) {
-                continue;
-            }
+        // A node turned away is not culled: its surfels are black but opaque.
+        if d2 > r * r && r * r < sigma_over_pi * d2 {
+            splat_cluster(tree, layout, mb, i, v, d2, stats);
+            continue;
         }
         if n_i.size == 1 {
             for s in n_i.first as usize..(n_i.first + n_i.count) as usize {
@@ -261,30 +256,6 @@ pub(crate) fn push_children(
     stack.extend(children[..n].iter().map(|c| c.1));
 }
 
-/// Whether every surfel below the node faces away from the receiver: the angle between
-/// the cone's axis and the direction to the receiver (−v) exceeds π/2 + θc + β, β the
-/// sphere's angular radius.
-#[inline]
-pub(crate) fn back_facing(n: &NodeRecord, v: Vec3, d2: f32) -> bool {
-    let cos_c = n.cone_cos;
-    if cos_c <= 0.0 {
-        return false;
-    }
-    let dot = -n.axis.dot(v);
-    if dot >= 0.0 {
-        return false;
-    }
-    let sin_beta2 = n.radius * n.radius / d2;
-    let (sin_c, cos_beta, sin_beta) =
-        ((1.0 - cos_c * cos_c).max(0.0).sqrt(), (1.0 - sin_beta2).max(0.0).sqrt(), sin_beta2.sqrt());
-    // cos(θc + β) > 0 is needed for the sum to stay below π/2.
-    if cos_c * cos_beta - sin_c * sin_beta <= 0.0 {
-        return false;
-    }
-    let sin_sum = sin_c * cos_beta + cos_c * sin_beta;
-    dot * dot > sin_sum * sin_sum * d2
-}
-
 #[inline]
 pub(crate) fn splat_cluster(
     tree: &GatherTree<'_>,
@@ -303,16 +274,20 @@ pub(crate) fn splat_cluster(
     }
     let toward_receiver = -v * inv_d;
     let c = n.axis.dot(toward_receiver);
+    // Surfels turned away are one-sided: black, but still opaque (what the path tracer
+    // sees), so a cluster occludes by the larger of its front and back projected areas
+    // (equal for a closed solid, one of them for a sheet) and shines with its front power.
     let (area, radiance) = if n.cone_cos >= PLANAR_CONE_COS {
         // A flat cluster: the cosine law is exact, where 3-band SH would add up to
         // 0.094·A at grazing (a wall seen along its length from a corner) and lose
         // 0.04·A at 58°. Its radiance is the area-weighted mean.
-        if c <= 0.0 {
+        if c == 0.0 {
             return;
         }
-        (n.area * c, n.mean_radiance)
+        (n.area * c.abs(), if c > 0.0 { n.mean_radiance } else { Rgb::ZERO })
     } else {
-        let (area, power) = tree.view.projected_area_power(i, toward_receiver);
+        let (front, back, power) = tree.view.projected_area_both_power(i, toward_receiver);
+        let area = front.max(back);
         if area <= 0.0 {
             return;
         }
@@ -337,11 +312,13 @@ pub(crate) fn splat_surfel(
     stats: &mut GatherStats,
 ) {
     let v = s.position - receiver;
-    // One-sided disks: the receiver must be in front.
-    let facing = -s.normal.dot(v);
-    if facing <= 0.0 {
+    // One-sided disks: seen from behind they are black, but they still occlude.
+    let signed = -s.normal.dot(v);
+    if signed == 0.0 {
         return;
     }
+    let facing = signed.abs();
+    let radiance = if signed > 0.0 { s.radiance } else { Rgb::ZERO };
     let r = s.radius;
     let d2 = v.length_squared();
     let inv_d = 1.0 / d2.sqrt();
@@ -349,7 +326,7 @@ pub(crate) fn splat_surfel(
     let solid_angle = PI * r * r * cos / d2;
     // Exact rasterisation is for disks spanning several texels (near field).
     if (solid_angle > params.near_field || d2 < 4.0 * r * r) && solid_angle > 4.0 * layout.texel_solid_angle {
-        mb.splat_disk_exact(layout, s.position, s.normal, r, s.radiance);
+        mb.splat_disk_exact(layout, s.position, s.normal, r, radiance);
         stats.exact_disks += 1;
         return;
     }
@@ -359,7 +336,7 @@ pub(crate) fn splat_surfel(
     }
     let d = d2 * inv_d;
     let surface = SplatSurface { point: v, normal: s.normal, tolerance: 0.5 * r };
-    mb.splat_square(layout, local, d, solid_angle, s.radiance, &surface);
+    mb.splat_square(layout, local, d, solid_angle, radiance, &surface);
     stats.disk_splats += 1;
 }
 
@@ -568,13 +545,16 @@ mod tests {
     }
 
     #[test]
-    fn back_facing_and_below_horizon_light_is_culled() {
-        // The same disk facing away from the receiver, or below its horizon, adds nothing.
+    fn back_facing_light_is_black_but_occludes_and_below_horizon_is_culled() {
+        // A disk facing away from the receiver adds no light, but it is opaque: the open
+        // cosine-weighted fraction is 1 − sin²θ of its cone, 1 − 1/(1 + 0.6²) for radius 1
+        // at height 0.6 (what the path tracer sees of a one-sided sheet from behind).
         let mut away = (SurfelColumns::default(), Vec::new());
         plane_cloud(Vec3::new(0.0, 0.0, 0.6), Vec3::X, Vec3::Y, 1.0, 0.02, true, Rgb::ONE, &mut away);
         let (i, _) = receiver_irradiance(&away, Vec3::ZERO, Vec3::Z, &GatherParams::default());
         assert_eq!(i.irradiance, Rgb::ZERO);
-        assert_eq!(i.ambient, 1.0);
+        let open = 1.0 - 1.0 / (1.0 + 0.36);
+        assert!((i.ambient - open).abs() < 0.02, "ambient {} vs {open}", i.ambient);
         let mut below = (SurfelColumns::default(), Vec::new());
         plane_cloud(Vec3::new(0.0, 0.0, -0.6), Vec3::X, -Vec3::Y, 1.0, 0.02, true, Rgb::ONE, &mut below);
         let (i, stats) = receiver_irradiance(&below, Vec3::ZERO, Vec3::Z, &GatherParams::default());
