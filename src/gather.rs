@@ -321,6 +321,13 @@ pub(crate) fn splat_surfel(
     let radiance = if signed > 0.0 { s.radiance } else { Rgb::ZERO };
     let r = s.radius;
     let d2 = v.length_squared();
+    // A back face whose plane passes within one radius of the receiver is its own
+    // surface (a coplanar neighbour, up to rounding) or the other face of a convex edge
+    // it sits at, whose disk pokes past the edge into the receiver's hemisphere where the
+    // real surface is not: it must not occlude.
+    if signed < 0.0 && facing < r {
+        return;
+    }
     let inv_d = 1.0 / d2.sqrt();
     let cos = facing * inv_d;
     let solid_angle = PI * r * r * cos / d2;
