@@ -103,6 +103,27 @@ fn bake_for_gather(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster
     Baked { surfels, tree, seconds: started.elapsed().as_secs_f64() }
 }
 
+/// Calls `f` with the scene as gather reads it (lights, untextured materials, the baked
+/// tree) and its light set.
+fn with_scene_refs<R>(
+    scene: &pbgi::scene::Scene,
+    caster: &pbgi::raycast::RayCaster<'_>,
+    baked: &Baked,
+    f: impl FnOnce(&pbgi::render::SceneRefs<'_>, &pbgi::direct_light::LightSet) -> R,
+) -> R {
+    let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
+    let view = baked.tree.view();
+    let tree = pbgi::gather::GatherTree::new(&view);
+    let refs = pbgi::render::SceneRefs {
+        caster,
+        lights: &lights,
+        materials: &scene.materials,
+        textures: &[],
+        tree: Some(&tree),
+    };
+    f(&refs, &lights)
+}
+
 /// One render at 1 sample per pixel; prints time, receivers and splat rate.
 fn gather_run(
     label: &str,
@@ -113,39 +134,31 @@ fn gather_run(
     params: &pbgi::render::RenderParams,
     goal: &str,
 ) -> f64 {
-    let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
-    let view = baked.tree.view();
-    let tree = pbgi::gather::GatherTree::new(&view);
-    let refs = pbgi::render::SceneRefs {
-        caster,
-        lights: &lights,
-        materials: &scene.materials,
-        textures: &[],
-        tree: Some(&tree),
-    };
-    let runs = if camera.width * camera.height > 400_000 { 1 } else { 3 };
-    let mut times = Vec::new();
-    let mut last = None;
-    for _ in 0..runs {
-        let ((_, stats), s) = time(|| pbgi::render::render(&refs, camera, params, &pbgi::progress::Silent));
-        times.push(s);
-        last = Some(stats);
-    }
-    let stats = last.expect("a run");
-    let t = median(times);
-    let g = &stats.gather;
-    let splat_rate = g.splats() as f64 / (stats.gather_thread_s / rayon::current_num_threads() as f64).max(1e-9);
-    println!(
-        "gather {label} {}x{} spp 1: {:.2} s (median of {runs}){goal}; {:.2} receivers/pixel, {:.1} µs/receiver (thread time), {:.0} nodes/receiver, {:.1} M splats/s   goal >= 50 M/s",
-        camera.width,
-        camera.height,
-        t,
-        g.receivers as f64 / f64::from(camera.width * camera.height),
-        stats.gather_thread_s / g.receivers.max(1) as f64 * 1e6,
-        g.nodes_visited as f64 / g.receivers.max(1) as f64,
-        splat_rate / 1e6
-    );
-    t
+    with_scene_refs(scene, caster, baked, |refs, _| {
+        let runs = if camera.width * camera.height > 400_000 { 1 } else { 3 };
+        let mut times = Vec::new();
+        let mut last = None;
+        for _ in 0..runs {
+            let ((_, stats), s) = time(|| pbgi::render::render(refs, camera, params, &pbgi::progress::Silent));
+            times.push(s);
+            last = Some(stats);
+        }
+        let stats = last.expect("a run");
+        let t = median(times);
+        let g = &stats.gather;
+        let splat_rate = g.splats() as f64 / (stats.gather_thread_s / rayon::current_num_threads() as f64).max(1e-9);
+        println!(
+            "gather {label} {}x{} spp 1: {:.2} s (median of {runs}){goal}; {:.2} receivers/pixel, {:.1} µs/receiver (thread time), {:.0} nodes/receiver, {:.1} M splats/s   goal >= 50 M/s",
+            camera.width,
+            camera.height,
+            t,
+            g.receivers as f64 / f64::from(camera.width * camera.height),
+            stats.gather_thread_s / g.receivers.max(1) as f64 * 1e6,
+            g.nodes_visited as f64 / g.receivers.max(1) as f64,
+            splat_rate / 1e6
+        );
+        t
+    })
 }
 
 /// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128², per-receiver
@@ -153,59 +166,55 @@ fn gather_run(
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
-    let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
-    let view = baked.tree.view();
-    let tree = pbgi::gather::GatherTree::new(&view);
-    let refs = pbgi::render::SceneRefs {
-        caster,
-        lights: &lights,
-        materials: &scene.materials,
-        textures: &[],
-        tree: Some(&tree),
-    };
-    let camera = |t: usize| {
-        let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);
-        Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, 128, 128)
-    };
-    let sampler = pbgi::path_tracer::LightSampler::new(&lights, caster, &scene.materials, 2.0);
-    let tracer = pbgi::path_tracer::Tracer {
-        caster,
-        materials: &scene.materials,
-        textures: &[],
-        sampler,
-        params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 3 },
-    };
-    let spp = 512;
-    let reference: Vec<Vec<Vec3>> = (0..10)
-        .map(|t| {
-            let c = camera(t);
-            let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
-            pbgi::path_tracer::render_pass(&tracer, &c, 0, spp, &mut sums);
-            sums.iter().map(|s| s.indirect / spp as f32).collect()
-        })
-        .collect();
-    let frames = |params: &pbgi::render::RenderParams| -> Vec<Vec<Vec3>> {
-        (0..10).map(|t| pbgi::render::render(&refs, &camera(t), params, &pbgi::progress::Silent).0.indirect).collect()
-    };
-    let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
-    let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
-    let (f_alone, f_shared) = (frames(&alone), frames(&shared));
-    // The reference's own noise sets a floor: two references of different seeds.
-    let tracer2 =
-        pbgi::path_tracer::Tracer { params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 4 }, ..tracer };
-    let reference2: Vec<Vec<Vec3>> = (0..10)
-        .map(|t| {
-            let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
-            pbgi::path_tracer::render_pass(&tracer2, &camera(t), 0, spp, &mut sums);
-            sums.iter().map(|s| s.indirect / spp as f32).collect()
-        })
-        .collect();
-    println!(
-        "flicker of the indirect layer, Cornell box 128², 10 frames: per-receiver {:.4}, factorized {:.4} (reference noise floor {:.4})   goal: factorized no worse",
-        pbgi::metrics::flicker(&f_alone, &reference),
-        pbgi::metrics::flicker(&f_shared, &reference),
-        pbgi::metrics::flicker(&reference2, &reference)
-    );
+    with_scene_refs(scene, caster, baked, |refs, lights| {
+        let camera = |t: usize| {
+            let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);
+            Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, 128, 128)
+        };
+        let sampler = pbgi::path_tracer::LightSampler::new(lights, caster, &scene.materials, 2.0);
+        let tracer = pbgi::path_tracer::Tracer {
+            caster,
+            materials: &scene.materials,
+            textures: &[],
+            sampler,
+            params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 3 },
+        };
+        let spp = 512;
+        let reference: Vec<Vec<Vec3>> = (0..10)
+            .map(|t| {
+                let c = camera(t);
+                let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
+                pbgi::path_tracer::render_pass(&tracer, &c, 0, spp, &mut sums);
+                sums.iter().map(|s| s.indirect / spp as f32).collect()
+            })
+            .collect();
+        let frames = |params: &pbgi::render::RenderParams| -> Vec<Vec<Vec3>> {
+            (0..10)
+                .map(|t| pbgi::render::render(refs, &camera(t), params, &pbgi::progress::Silent).0.indirect)
+                .collect()
+        };
+        let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
+        let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
+        let (f_alone, f_shared) = (frames(&alone), frames(&shared));
+        // The reference's own noise sets a floor: two references of different seeds.
+        let tracer2 = pbgi::path_tracer::Tracer {
+            params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 4 },
+            ..tracer
+        };
+        let reference2: Vec<Vec<Vec3>> = (0..10)
+            .map(|t| {
+                let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
+                pbgi::path_tracer::render_pass(&tracer2, &camera(t), 0, spp, &mut sums);
+                sums.iter().map(|s| s.indirect / spp as f32).collect()
+            })
+            .collect();
+        println!(
+            "flicker of the indirect layer, Cornell box 128², 10 frames: per-receiver {:.4}, factorized {:.4} (reference noise floor {:.4})   goal: factorized no worse",
+            pbgi::metrics::flicker(&f_alone, &reference),
+            pbgi::metrics::flicker(&f_shared, &reference),
+            pbgi::metrics::flicker(&reference2, &reference)
+        );
+    })
 }
 
 fn gather_bench(quick: bool) {
