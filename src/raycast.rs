@@ -17,7 +17,7 @@
 
 use crate::material::Material;
 use crate::scene::Triangles;
-use crate::texture::{CUTOUT_THRESHOLD, Texture};
+use crate::texture::Texture;
 use glam::{Vec2, Vec3, Vec3A};
 use obvhs::BvhBuildParams;
 use obvhs::cwbvh::CwBvh;
@@ -253,7 +253,7 @@ impl<'a> RayCaster<'a> {
             return false;
         };
         let uv = self.tris.uvs.get(id).map_or(Vec2::ZERO, |uvs| crate::triangle::interpolate2(uvs, bary));
-        mask.bilinear(uv).alpha < CUTOUT_THRESHOLD
+        mask.cuts_away(uv)
     }
 
     pub fn triangles(&self) -> Triangles<'a> {

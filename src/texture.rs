@@ -132,6 +132,12 @@ impl<'a> Texture<'a> {
         Sample { colour, alpha }
     }
 
+    /// Whether a cut-out mask removes the surface at `uv` (alpha below [`CUTOUT_THRESHOLD`]).
+    #[inline]
+    pub fn cuts_away(&self, uv: Vec2) -> bool {
+        self.bilinear(uv).alpha < CUTOUT_THRESHOLD
+    }
+
     fn corner(&self) -> Sample {
         let t = self.texel(0, 0);
         Sample {
@@ -234,7 +240,7 @@ impl<'a> Shading<'a> {
     /// Whether material `m` is cut away at `uv`.
     #[inline]
     pub fn cut_out(&self, m: &Material, uv: Vec2) -> bool {
-        self.texture(m.alpha_texture).is_some_and(|t| t.bilinear(uv).alpha < CUTOUT_THRESHOLD)
+        self.texture(m.alpha_texture).is_some_and(|t| t.cuts_away(uv))
     }
 
     /// Whether any material has a cut-out mask (rays then test hits against them).
@@ -261,11 +267,6 @@ impl<'a> Shading<'a> {
         let Some(map) = UvMap::new(p, uv) else { return base };
         let (tangent, bitangent) = normal.any_orthonormal_pair();
         t.disk_average(map.at(position), map.apply(radius * tangent), map.apply(radius * bitangent)).colour
-    }
-
-    /// The alpha of the cut-out mask of `m` at `uv` (1 without a mask).
-    pub fn point_alpha(&self, m: &Material, uv: Vec2) -> f32 {
-        self.texture(m.alpha_texture).map_or(1.0, |t| t.bilinear(uv).alpha)
     }
 }
 

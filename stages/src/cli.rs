@@ -152,3 +152,50 @@ pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
     };
     p().ok_or_else(|| anyhow::anyhow!("--size {s:?}: expected W,H in pixels, e.g. 256,256"))
 }
+
+/// Writes `text` to `path` through a hidden temporary file in the same folder and a
+/// rename, so a reader never sees half of it; the temporary is removed on failure.
+pub fn write_text_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        anyhow::anyhow!("cannot write {}: {e}", path.display())
+    })
+}
+
+/// A `--max-depth` (Mitsuba's meaning: at least 1, or −1 for unlimited) as the path
+/// tracer takes it: `None` for unlimited.
+pub fn max_depth(depth: i32) -> anyhow::Result<Option<u32>> {
+    if depth == 0 || depth < -1 {
+        anyhow::bail!("--max-depth {depth} must be at least 1, or -1 for unlimited");
+    }
+    Ok((depth > 0).then_some(depth as u32))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.csv");
+        write_text_atomic(&p, "one").unwrap();
+        write_text_atomic(&p, "two").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        assert!(write_text_atomic(&dir.path().join("missing/a.csv"), "x").is_err());
+    }
+
+    #[test]
+    fn max_depth_takes_mitsuba_meaning() {
+        assert_eq!(max_depth(3).unwrap(), Some(3));
+        assert_eq!(max_depth(-1).unwrap(), None);
+        for bad in [0, -2] {
+            assert!(max_depth(bad).unwrap_err().to_string().contains("must be at least 1, or -1"));
+        }
+    }
+}

@@ -15,7 +15,6 @@
 
 use anyhow::{Context, anyhow, bail};
 use std::fmt::Write as _;
-use std::path::Path;
 
 /// The error measure the speed-up and the plot use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -730,17 +729,6 @@ pub fn interleave<T>(a: Vec<T>, b: Vec<T>) -> Vec<T> {
     out
 }
 
-/// Writes `text` to `path` through a temporary file in the same folder and a rename.
-pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        anyhow!("cannot write {}: {e}", path.display())
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -967,16 +955,5 @@ mod tests {
         assert_eq!(sig(1.0, 3), "1.00");
         assert_eq!(sig(0.0, 3), "0");
         assert_eq!(sig(1.5e-7, 2), "1.5e-7");
-    }
-
-    #[test]
-    fn atomic_write_replaces() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("a.csv");
-        write_atomic(&p, "one").unwrap();
-        write_atomic(&p, "two").unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
-        assert!(write_atomic(&dir.path().join("missing/a.csv"), "x").is_err());
     }
 }

@@ -216,7 +216,7 @@ fn body(args: Args) -> anyhow::Result<()> {
             });
         }
         let stats_path = out.join(format!("{}.stats.json", shot.name));
-        write_text(&stats_path, &serde_json::to_string_pretty(&report)?)?;
+        cli::write_text_atomic(&stats_path, &serde_json::to_string_pretty(&report)?)?;
         let error_text = error.map_or(String::new(), |e| {
             format!(", error vs reference: mean relative {:.2} %, RMSE {:.5}", 100.0 * e.mean_relative, e.rmse)
         });
@@ -339,12 +339,5 @@ fn write_microbuffer(
     let stem = format!("{shot}.mb-{x}-{y}");
     image_io::write_exr(&out.join(format!("{stem}.exr")), &img)?;
     image_io::write_png(&out.join(format!("{stem}.png")), res, res, &rad, 1.0)?;
-    Ok(())
-}
-
-fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }

@@ -57,9 +57,7 @@ fn main() -> ExitCode {
 fn body(args: Args) -> anyhow::Result<()> {
     let ui = Ui::new(STAGE, &args.common)?;
     debug_assert!(args.mitsuba);
-    if args.max_depth == 0 || args.max_depth < -1 {
-        bail!("--max-depth {} must be at least 1, or -1 for unlimited", args.max_depth);
-    }
+    let max_depth = cli::max_depth(args.max_depth)?;
     if args.spp == Some(0) {
         bail!("--spp must be at least 1");
     }
@@ -83,12 +81,7 @@ fn body(args: Args) -> anyhow::Result<()> {
     for w in &loaded.warnings {
         ui.warn(w);
     }
-    let opts = ExportOptions {
-        spp: args.spp.unwrap_or(shot.spp),
-        max_depth: (args.max_depth > 0).then_some(args.max_depth as u32),
-        size,
-        seed: args.seed,
-    };
+    let opts = ExportOptions { spp: args.spp.unwrap_or(shot.spp), max_depth, size, seed: args.seed };
     let mesh_dir = mitsuba_export::mesh_folder_name(&args.out);
     let exported = mitsuba_export::export(&loaded.scene, shot, &opts, &mesh_dir, &args.scene.display().to_string());
     for w in &exported.warnings {

@@ -67,9 +67,7 @@ fn main() -> ExitCode {
 
 fn body(args: Args) -> anyhow::Result<()> {
     let ui = Ui::new(STAGE, &args.common)?;
-    if args.max_depth == 0 || args.max_depth < -1 {
-        bail!("--max-depth {} must be at least 1, or -1 for unlimited", args.max_depth);
-    }
+    let max_depth = cli::max_depth(args.max_depth)?;
     if args.pass_spp == 0 {
         bail!("--pass-spp must be at least 1");
     }
@@ -81,7 +79,7 @@ fn body(args: Args) -> anyhow::Result<()> {
     let lights = LightSet::collect(scene.triangles(), &scene.materials, &scene.lights);
     let b = &scene.info;
     let radius = 0.5 * (glam::Vec3::from_array(b.bounds_max) - glam::Vec3::from_array(b.bounds_min)).length();
-    let params = TraceParams { max_depth: (args.max_depth > 0).then_some(args.max_depth as u32), seed: args.seed };
+    let params = TraceParams { max_depth, seed: args.seed };
     let textures = scene.texture_views();
     let tracer = Tracer {
         caster: &caster,

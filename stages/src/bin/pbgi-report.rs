@@ -440,7 +440,7 @@ fn body(args: Args) -> anyhow::Result<()> {
         args.shots.clone()
     } else {
         let p = out.join(format!("{}.shots.toml", shot.name));
-        report::write_atomic(&p, &shots_toml(&shot, plan.size))?;
+        cli::write_text_atomic(&p, &shots_toml(&shot, plan.size))?;
         p
     };
     let mut common = vec!["-q".to_owned()];
@@ -529,9 +529,9 @@ fn body(args: Args) -> anyhow::Result<()> {
     let title = format!("{} / {}: {} against time ({w}x{h})", args.dir.display(), shot.name, plan.metric.label());
     let svg = report::svg(&points, plan.metric, &title)?;
     let (csv_path, md_path, svg_path) = (out.join("report.csv"), out.join("report.md"), out.join("report.svg"));
-    report::write_atomic(&csv_path, &report::csv(&points, &analysis))?;
-    report::write_atomic(&md_path, &md)?;
-    report::write_atomic(&svg_path, &svg)?;
+    cli::write_text_atomic(&csv_path, &report::csv(&points, &analysis))?;
+    cli::write_text_atomic(&md_path, &md)?;
+    cli::write_text_atomic(&svg_path, &svg)?;
     if !ui.quiet {
         print!("{md}");
     }

@@ -197,8 +197,5 @@ fn write_depfile(path: &std::path::Path, targets: &[&std::path::Path], inputs: &
     for i in inputs {
         text.push_str(&format!("{}:\n", esc(&i.path)));
     }
-    let tmp = path.with_extension("d.tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    cli::write_text_atomic(path, &text)
 }
