@@ -210,7 +210,7 @@ pub fn cluster_cut(
         }
         if d <= r + rho {
             // Reaches into the cluster: near for everyone.
-            if n_i.size == 1 {
+            if n_i.is_leaf() {
                 frontier.push(node);
             } else {
                 gather::push_children(nodes, i, c, &mut children, &mut stack);
@@ -223,7 +223,7 @@ pub fn cluster_cut(
             // cluster if small enough from the nearest receiver, else refined here.
             if r * r < sigma_over_pi * nearest * nearest {
                 gather::splat_cluster(tree, layout, shared.half_for(v), i, v, d2, &mut gather_stats);
-            } else if n_i.size == 1 {
+            } else if n_i.is_leaf() {
                 for s in n_i.first..n_i.first + n_i.count {
                     let sv = tree.surfel_position(s as usize) - c;
                     gather::splat_surfel(
@@ -241,7 +241,7 @@ pub fn cluster_cut(
             continue;
         }
         let farthest = d + rho;
-        if r * r >= sigma_over_pi * farthest * farthest && n_i.size > 1 {
+        if r * r >= sigma_over_pi * farthest * farthest && !n_i.is_leaf() {
             gather::push_children(nodes, i, c, &mut children, &mut stack);
         } else {
             frontier.push(node);

@@ -89,13 +89,31 @@ pub(crate) struct NodeRecord {
     /// Area-weighted mean radiance, used when the cluster is flat.
     pub mean_radiance: Rgb,
     pub area: f32,
-    /// Nodes in the subtree; 1 for a leaf.
-    pub size: u32,
+    /// Number of children, side by side from `first`; 0 for a leaf.
+    pub children: u32,
+    /// First child (internal node) or first surfel (leaf).
     pub first: u32,
+    /// Surfels of a leaf; 0 for an internal node.
     pub count: u32,
 }
 
 const _: () = assert!(std::mem::size_of::<NodeRecord>() == 64);
+
+impl NodeRecord {
+    #[inline]
+    pub fn is_leaf(&self) -> bool {
+        self.children == 0
+    }
+}
+
+/// A node's spherical harmonics (projected area, then reflected power R, G, B), beside
+/// its record in gather order.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+pub(crate) struct NodeSh {
+    area: [f32; 9],
+    power: [f32; 27],
+}
 
 /// One surfel as a splat reads it.
 #[derive(Clone, Copy, Debug, Default)]
@@ -108,20 +126,54 @@ pub(crate) struct SurfelRecord {
 }
 
 /// The tree arranged for gathering (built once per render): per node and per surfel the
-/// fields a visit reads, side by side, and the normalised cone axes.
+/// fields a visit reads, side by side, and the normalised cone axes. Nodes are in
+/// sibling blocks (a node's children are consecutive records, the blocks in depth-first
+/// order), so that sorting a node's children reads one run of memory rather than one
+/// cache line per child scattered over its subtree.
 pub struct GatherTree<'a> {
     view: TreeView<'a>,
     pub(crate) nodes: Vec<NodeRecord>,
+    sh: Vec<NodeSh>,
     surfels: Vec<SurfelRecord>,
+}
+
+/// Tree (preorder) indices in sibling-block order: the root, then each node's children
+/// as one block, blocks placed depth first. Returns the order and each gather index's
+/// first child there.
+fn sibling_blocks(view: &TreeView<'_>) -> (Vec<u32>, Vec<u32>) {
+    let n = view.node_count();
+    let mut order = Vec::with_capacity(n);
+    let mut first_child = vec![0u32; n];
+    if n == 0 {
+        return (order, first_child);
+    }
+    order.push(0u32);
+    // Gather indices whose children are still to be placed, last placed first.
+    let mut pending = vec![0u32];
+    while let Some(g) = pending.pop() {
+        let i = order[g as usize] as usize;
+        if view.is_leaf(i) {
+            continue;
+        }
+        let block = order.len() as u32;
+        first_child[g as usize] = block;
+        order.extend(view.children(i).map(|c| c as u32));
+        // Depth first, first child first: push the block's members in reverse.
+        pending.extend((block..order.len() as u32).rev());
+    }
+    (order, first_child)
 }
 
 impl<'a> GatherTree<'a> {
     pub fn new(view: &TreeView<'a>) -> Self {
         use rayon::prelude::*;
-        let nodes = (0..view.node_count())
+        let (order, first_child) = sibling_blocks(view);
+        let nodes = (0..order.len())
             .into_par_iter()
-            .map(|i| {
+            .map(|g| {
+                let i = order[g] as usize;
                 let (pa, pp) = (view.sh_area[i][0], &view.sh_power[i]);
+                let leaf = view.is_leaf(i);
                 NodeRecord {
                     center: view.center[i],
                     radius: view.radius[i],
@@ -129,11 +181,15 @@ impl<'a> GatherTree<'a> {
                     cone_cos: view.cone_cos[i],
                     mean_radiance: Rgb::new(pp[0], pp[9], pp[18]) / pa.max(f32::MIN_POSITIVE),
                     area: view.area[i],
-                    size: view.size[i],
-                    first: view.range[i][0],
-                    count: view.range[i][1],
+                    children: if leaf { 0 } else { view.children(i).count() as u32 },
+                    first: if leaf { view.range[i][0] } else { first_child[g] },
+                    count: if leaf { view.range[i][1] } else { 0 },
                 }
             })
+            .collect();
+        let sh = order
+            .par_iter()
+            .map(|&i| NodeSh { area: view.sh_area[i as usize], power: view.sh_power[i as usize] })
             .collect();
         let surfels = (0..view.position.len())
             .into_par_iter()
@@ -144,7 +200,24 @@ impl<'a> GatherTree<'a> {
                 radiance: view.radiance[s],
             })
             .collect();
-        GatherTree { view: *view, nodes, surfels }
+        GatherTree { view: *view, nodes, sh, surfels }
+    }
+
+    /// Projected area of gather node `g` seen from `d` and from `−d` (the area its
+    /// surfels turn away from a viewer at `d`: Y_lm(−d) = (−1)^l Y_lm(d), so band 1
+    /// changes sign), and the projected power toward `d`; all clamped at zero.
+    #[inline]
+    pub(crate) fn projected_area_both_power(&self, g: usize, d: Vec3) -> (f32, f32, Rgb) {
+        let y = crate::sh::basis(d);
+        let dot = |c: &[f32]| c.iter().zip(y.iter()).map(|(a, b)| a * b).sum::<f32>();
+        let NodeSh { area, power } = &self.sh[g];
+        let odd: f32 = (1..4).map(|k| area[k] * y[k]).sum();
+        let all = dot(area);
+        (
+            all.max(0.0),
+            (all - 2.0 * odd).max(0.0),
+            Rgb::new(dot(&power[0..9]), dot(&power[9..18]), dot(&power[18..27])).max(Rgb::ZERO),
+        )
     }
 
     pub fn view(&self) -> &TreeView<'a> {
@@ -216,7 +289,7 @@ pub fn traverse(
             splat_cluster(tree, layout, mb, i, v, d2, stats);
             continue;
         }
-        if n_i.size == 1 {
+        if n_i.is_leaf() {
             for s in n_i.first as usize..(n_i.first + n_i.count) as usize {
                 splat_surfel(&tree.surfels[s], layout, mb, position, params, stats);
             }
@@ -239,10 +312,8 @@ pub(crate) fn push_children(
     children: &mut [(f32, u32); 8],
     stack: &mut Vec<u32>,
 ) {
-    let end = i + nodes[i].size as usize;
-    let mut c = i + 1;
-    let mut n = 0;
-    while c < end && n < children.len() {
+    let (first, count) = (nodes[i].first as usize, (nodes[i].children as usize).min(children.len()));
+    for (n, c) in (first..first + count).enumerate() {
         let key = (nodes[c].center - from).length_squared();
         let mut k = n;
         while k > 0 && children[k - 1].0 < key {
@@ -250,10 +321,8 @@ pub(crate) fn push_children(
             k -= 1;
         }
         children[k] = (key, c as u32);
-        n += 1;
-        c += nodes[c].size.max(1) as usize;
     }
-    stack.extend(children[..n].iter().map(|c| c.1));
+    stack.extend(children[..count].iter().map(|c| c.1));
 }
 
 #[inline]
@@ -286,7 +355,7 @@ pub(crate) fn splat_cluster(
         }
         (n.area * c.abs(), if c > 0.0 { n.mean_radiance } else { Rgb::ZERO })
     } else {
-        let (front, back, power) = tree.view.projected_area_both_power(i, toward_receiver);
+        let (front, back, power) = tree.projected_area_both_power(i, toward_receiver);
         let area = front.max(back);
         if area <= 0.0 {
             return;
@@ -549,6 +618,38 @@ mod tests {
             assert!(w[1] < w[0], "error by resolution {by_res:?}");
         }
         assert!(by_sigma[3] < 0.015 && by_res[3] < 0.015, "{by_sigma:?} {by_res:?}");
+    }
+
+    #[test]
+    fn sibling_blocks_hold_every_node_once_with_its_children_side_by_side() {
+        let mut cloud = (SurfelColumns::default(), Vec::new());
+        plane_cloud(Vec3::ZERO, Vec3::X, Vec3::Y, 1.0, 0.02, false, Rgb::ONE, &mut cloud);
+        plane_cloud(Vec3::Z, Vec3::Y, Vec3::Z, 0.5, 0.03, true, Rgb::ONE, &mut cloud);
+        let tree = octree::build(cloud.0.view(), &cloud.1, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let (order, first_child) = sibling_blocks(&view);
+        let mut seen = vec![false; view.node_count()];
+        for &i in &order {
+            assert!(!std::mem::replace(&mut seen[i as usize], true), "node {i} twice");
+        }
+        assert!(seen.iter().all(|&s| s), "every node placed");
+        let gt = GatherTree::new(&view);
+        let mut leaves = 0;
+        for (g, &i) in order.iter().enumerate() {
+            let (i, rec) = (i as usize, &gt.nodes[g]);
+            assert_eq!(rec.center, view.center[i]);
+            if view.is_leaf(i) {
+                assert!(rec.is_leaf());
+                assert_eq!([rec.first, rec.count], view.range[i]);
+                leaves += rec.count;
+            } else {
+                let kids: Vec<u32> = view.children(i).map(|c| c as u32).collect();
+                let block = first_child[g] as usize;
+                assert_eq!(rec.first as usize, block);
+                assert_eq!(&order[block..block + kids.len()], &kids[..], "children of {i}");
+            }
+        }
+        assert_eq!(leaves as usize, view.position.len());
     }
 
     #[test]

@@ -203,6 +203,20 @@ pub struct Microbuffer {
     /// Traversal stack, kept here so that gathers reuse its allocation.
     pub stack: Vec<u32>,
     origin: Vec3,
+    /// The texel map of the last [`Microbuffer::import`], reused while the normal stays
+    /// bitwise the same (the receivers of a cluster on one flat face).
+    import_map: ImportMap,
+}
+
+/// For one receiver normal, each texel's world direction and the [`SphereBuffer`] texel
+/// (half · R² + index) its centre falls in. It depends on the normal alone: the halves'
+/// frames are fixed world axes.
+#[derive(Clone, Debug, Default)]
+struct ImportMap {
+    /// The normal's bits: -0.0 and 0.0 give different frames (the basis branches on sign).
+    normal: Option<[u32; 3]>,
+    world: Vec<Vec3>,
+    source: Vec<u32>,
 }
 
 /// The far field of a receiver cluster: both hemispheres of directions around its
@@ -268,6 +282,7 @@ impl Microbuffer {
             frame: [Vec3::X, Vec3::Y, Vec3::Z],
             stack: Vec::new(),
             origin: Vec3::ZERO,
+            import_map: ImportMap::default(),
         }
     }
 
@@ -313,14 +328,17 @@ impl Microbuffer {
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
         self.origin = origin;
-        let res = self.res as f32;
+        if self.import_map.normal != Some(normal.to_array().map(f32::to_bits))
+            || self.import_map.source.len() != layout.direction.len()
+        {
+            self.map_import(layout, shared);
+        }
+        let n = self.res * self.res;
         let offset = origin - shared.centre();
-        for t in 0..layout.direction.len() {
-            let world = self.to_world(layout.direction[t]);
-            let half = &shared.halves[usize::from(world.z < 0.0)];
-            let uv = hemisphere_to_square(half.to_local(world)) * res;
-            let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
-            let s = j * self.res + i;
+        let map = &self.import_map;
+        for (t, (&src, world)) in map.source.iter().zip(&map.world).enumerate() {
+            let (k, s) = (src as usize / n, src as usize % n);
+            let half = &shared.halves[k];
             self.occlusion[t] = half.occlusion[s];
             self.behind_cover[t] = half.behind_cover[s];
             self.radiance[t] = half.radiance[s];
@@ -331,9 +349,28 @@ impl Microbuffer {
                 continue;
             }
             let f = &half.front[s];
-            self.depth[t] = half.depth[s] - offset.dot(world);
+            self.depth[t] = half.depth[s] - offset.dot(*world);
             self.front[t] = SplatSurface { point: f.point - offset, ..*f };
         }
+    }
+
+    /// Fills the import map for the current frame.
+    fn map_import(&mut self, layout: &Layout, shared: &SphereBuffer) {
+        let res = self.res as f32;
+        let n = self.res * self.res;
+        let mut map = std::mem::take(&mut self.import_map);
+        map.world.clear();
+        map.source.clear();
+        for &d in &layout.direction {
+            let world = self.to_world(d);
+            let k = usize::from(world.z < 0.0);
+            let uv = hemisphere_to_square(shared.halves[k].to_local(world)) * res;
+            let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
+            map.world.push(world);
+            map.source.push((k * n + j * self.res + i) as u32);
+        }
+        map.normal = Some(self.frame[2].to_array().map(f32::to_bits));
+        self.import_map = map;
     }
 
     /// Texel `t`'s energy: the nearest surface's splats with their exact coverages, and
@@ -586,6 +623,32 @@ mod tests {
             // Rim antialiasing leaves about 1 % where the rim runs along the texel grid
             // (an axial disk's rim maps to a square aligned with it).
             assert!((e - exact).abs() < 0.015 * exact, "a {a} h {h}: {e} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn import_reuses_its_map_only_for_the_same_normal_bits() {
+        let l = Layout::new(8);
+        let mut shared = SphereBuffer::new(8);
+        shared.reset(Vec3::new(0.1, 0.0, 0.0));
+        // Something different in every shared texel, so any wrong mapping shows.
+        for (k, half) in shared.halves.iter_mut().enumerate() {
+            for t in 0..64 {
+                half.occlusion[t] = 1.0;
+                half.coverage[t] = 1.0;
+                half.radiance[t] = Rgb::new(t as f32, k as f32, 1.0);
+                half.depth[t] = 2.0 + t as f32;
+            }
+        }
+        let normals =
+            [Vec3::Z, Vec3::new(0.6, 0.0, 0.8), Vec3::new(0.0, 0.0, 1.0), Vec3::new(-0.0, 0.0, 1.0), -Vec3::Z];
+        let mut reused = Microbuffer::new(8);
+        for (n, origin) in normals.iter().zip([Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::ONE, Vec3::NEG_Y]) {
+            let mut fresh = Microbuffer::new(8);
+            fresh.import(&l, &shared, origin, *n);
+            reused.import(&l, &shared, origin, *n);
+            assert_eq!(fresh.radiance, reused.radiance, "normal {n}");
+            assert_eq!(fresh.depth, reused.depth, "normal {n}");
         }
     }
 

@@ -203,33 +203,6 @@ impl TreeView<'_> {
         sh::eval(&self.sh_area[i], d).max(0.0)
     }
 
-    /// Projected area and reflected power of node `i` toward unit `d` (one basis
-    /// evaluation for both), clamped at zero.
-    #[inline]
-    pub fn projected_area_power(&self, i: usize, d: Vec3) -> (f32, Rgb) {
-        let y = sh::basis(d);
-        let dot = |c: &[f32]| c.iter().zip(y.iter()).map(|(a, b)| a * b).sum::<f32>();
-        let p = &self.sh_power[i];
-        (dot(&self.sh_area[i]).max(0.0), Rgb::new(dot(&p[0..9]), dot(&p[9..18]), dot(&p[18..27])).max(Rgb::ZERO))
-    }
-
-    /// Projected area of node `i` seen from `d` and from `−d` (the area its surfels turn
-    /// away from a viewer at `d`: Y_lm(−d) = (−1)^l Y_lm(d), so band 1 changes sign), and
-    /// the projected power toward `d`; all clamped at zero.
-    pub fn projected_area_both_power(&self, i: usize, d: Vec3) -> (f32, f32, Rgb) {
-        let y = sh::basis(d);
-        let dot = |c: &[f32]| c.iter().zip(y.iter()).map(|(a, b)| a * b).sum::<f32>();
-        let a = &self.sh_area[i];
-        let odd: f32 = (1..4).map(|k| a[k] * y[k]).sum();
-        let all = dot(a);
-        let p = &self.sh_power[i];
-        (
-            all.max(0.0),
-            (all - 2.0 * odd).max(0.0),
-            Rgb::new(dot(&p[0..9]), dot(&p[9..18]), dot(&p[18..27])).max(Rgb::ZERO),
-        )
-    }
-
     /// Projected reflected power of node `i` toward unit `d`, clamped at zero.
     pub fn projected_power(&self, i: usize, d: Vec3) -> Rgb {
         sh::eval_rgb(&self.sh_power[i], d).max(Rgb::ZERO)

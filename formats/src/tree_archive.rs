@@ -17,7 +17,8 @@
 //! | `original` | u32 | surfels | each surfel's index in surfels.pbgi |
 //! | `info` | rkyv [`TreeInfo`] | | counts, root cube, build parameters |
 //!
-//! Opening checks what traversal relies on (subtree sizes and surfel ranges in bounds);
+//! Opening checks what traversal relies on (subtree sizes in bounds and properly nested,
+//! the root spanning every node, surfel ranges in bounds);
 //! `pbgi-dump --check` runs the full `pbgi::octree::validate`.
 
 use crate::container::{Archive, ArchiveError, ArchiveKind, ArchiveWriter, OpenOptions, Provenance};
@@ -175,6 +176,11 @@ impl TreeArchive {
         if let Some(i) = size.iter().enumerate().position(|(i, &s)| s == 0 || i + s as usize > nn) {
             return Err(a.invalid(format!("node {i}'s subtree runs past the last node")));
         }
+        if let Some(i) = misnested(size) {
+            return Err(
+                a.invalid(format!("node {i}'s subtree is not nested in its parent's (depth-first order broken)"))
+            );
+        }
         let range = a.column::<[u32; 2]>("node_range")?;
         if let Some(i) = range.iter().position(|r| u64::from(r[0]) + u64::from(r[1]) > ns as u64) {
             return Err(a.invalid(format!("node {i}'s surfels run past the last surfel")));
@@ -189,5 +195,46 @@ impl TreeArchive {
             }
         }
         Ok(())
+    }
+}
+
+/// The first node whose subtree (by `size`, depth-first order) is not the whole tree
+/// (root) or does not lie within its parent's, if any: with none, every node is the
+/// child of exactly one node, as gather's sibling-block layout needs.
+fn misnested(size: &[u32]) -> Option<usize> {
+    if size.first().is_some_and(|&s| s as usize != size.len()) {
+        return Some(0);
+    }
+    // Ends of the open subtrees enclosing the current node, innermost last.
+    let mut open: Vec<usize> = Vec::new();
+    for (i, &s) in size.iter().enumerate() {
+        while open.last().is_some_and(|&end| end <= i) {
+            open.pop();
+        }
+        let end = i + s as usize;
+        if open.last().is_some_and(|&outer| end > outer) {
+            return Some(i);
+        }
+        open.push(end);
+    }
+    None
+}
+
+#[cfg(test)]
+mod nesting_tests {
+    use super::misnested;
+
+    #[test]
+    fn subtrees_must_nest_and_the_root_must_span_all() {
+        assert_eq!(misnested(&[]), None);
+        assert_eq!(misnested(&[1]), None);
+        // root(5): a(3): a1, a2; b
+        assert_eq!(misnested(&[5, 3, 1, 1, 1]), None);
+        // a claims 4 nodes but the root has only 3 left after a.
+        assert_eq!(misnested(&[4, 4, 1, 1]), Some(1));
+        // a1 reaches past a's end.
+        assert_eq!(misnested(&[5, 2, 2, 1, 1]), Some(2));
+        // The root leaves nodes outside.
+        assert_eq!(misnested(&[2, 1, 1]), Some(0));
     }
 }
