@@ -306,7 +306,8 @@ fn main() {
     let threads = rayon::current_num_threads();
     println!("pbgi bench — {threads} threads, release build");
     let quick = std::env::var_os("PBGI_BENCH_QUICK").is_some();
-    // PBGI_BENCH_ONLY=gather runs the gather figures alone (gather-cornell: without Sponza).
+    // PBGI_BENCH_ONLY=gather runs the gather figures alone (gather-cornell: without Sponza);
+    // =cloud the surfelize and build-tree ones.
     let only = std::env::var("PBGI_BENCH_ONLY").unwrap_or_default();
     if only.starts_with("gather") {
         gather_bench(quick);
@@ -401,6 +402,11 @@ fn main() {
             bytes as f64 / count as f64
         );
         println!("    phases of the last run: {tree_phases}");
+    }
+
+    // PBGI_BENCH_ONLY=cloud stops after the surfelize and build-tree figures.
+    if only == "cloud" {
+        return;
     }
 
     // Direct light into 1 M surfels: shadow-ray throughput and bake time.

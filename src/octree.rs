@@ -239,6 +239,18 @@ struct NodeData {
     sh_power: [f32; 27],
 }
 
+/// The parts a run splits into (at most 8): `[start, end)` and the next level.
+struct Parts {
+    part: [(usize, usize, u32); 8],
+    len: usize,
+}
+
+impl Parts {
+    fn as_slice(&self) -> &[(usize, usize, u32)] {
+        &self.part[..self.len]
+    }
+}
+
 /// Runs at least this long are split into parallel tasks.
 const PARALLEL_RUN: usize = 1 << 16;
 
@@ -254,61 +266,70 @@ struct Builder<'a> {
 
 impl Builder<'_> {
     /// The subtree of surfels `[lo, hi)` whose codes agree above `level`, in preorder.
-    fn subtree(&self, lo: usize, hi: usize, level: u32) -> Vec<NodeData> {
-        let mut out = Vec::with_capacity(((hi - lo) / 3).max(1));
+    fn subtree(&self, lo: usize, hi: usize, level: u32) -> Nodes {
+        let mut out = Nodes::with_capacity(((hi - lo) / 3).max(1));
         self.build(lo, hi, level, &mut out);
         out
     }
 
-    fn build(&self, lo: usize, hi: usize, level: u32, out: &mut Vec<NodeData>) {
+    fn build(&self, lo: usize, hi: usize, level: u32, out: &mut Nodes) {
         let n = hi - lo;
         if n <= self.params.leaf_size as usize {
-            out.push(self.leaf(lo, hi));
+            out.push(&self.leaf(lo, hi));
             self.progress.advance(n as u64);
             return;
         }
         let parts = self.split(lo, hi, level);
+        let parts = parts.as_slice();
         if parts.len() == 1 {
             // One occupied octant: no node of its own (chain collapse).
             let (a, b, l) = parts[0];
             return self.build(a, b, l, out);
         }
-        let at = out.len();
-        out.push(self.leaf(lo, lo)); // placeholder, completed below
+        let at = out.size.len();
+        out.push(&self.leaf(lo, lo)); // placeholder, completed below
         if n >= PARALLEL_RUN {
-            let subtrees: Vec<Vec<NodeData>> = parts.par_iter().map(|&(a, b, l)| self.subtree(a, b, l)).collect();
-            for s in subtrees {
-                out.extend_from_slice(&s);
+            let subtrees: Vec<Nodes> = parts.par_iter().map(|&(a, b, l)| self.subtree(a, b, l)).collect();
+            for s in &subtrees {
+                out.append(s);
             }
         } else {
-            for &(a, b, l) in &parts {
+            for &(a, b, l) in parts {
                 self.build(a, b, l, out);
             }
         }
-        out[at] = self.internal(out, at, lo, hi);
+        let node = self.internal(out, at, lo, hi);
+        out.set(at, &node);
     }
 
     /// The parts of `[lo, hi)` one level down: its non-empty octants, or equal index
     /// chunks once the depth limit is reached. Each part carries its next level.
-    fn split(&self, lo: usize, hi: usize, level: u32) -> Vec<(usize, usize, u32)> {
+    fn split(&self, lo: usize, hi: usize, level: u32) -> Parts {
+        let mut parts = Parts { part: [(0, 0, 0); 8], len: 0 };
         if level >= self.params.max_depth.min(MORTON_LEVELS) {
             let chunk = (hi - lo).div_ceil(8).max(1);
-            return (lo..hi).step_by(chunk).map(|a| (a, (a + chunk).min(hi), level)).collect();
+            for a in (lo..hi).step_by(chunk) {
+                parts.part[parts.len] = (a, (a + chunk).min(hi), level);
+                parts.len += 1;
+            }
+            return parts;
         }
         let shift = 3 * (MORTON_LEVELS - 1 - level);
         let run = &self.keys[lo..hi];
-        let mut parts: Vec<(usize, usize, u32)> = Vec::with_capacity(8);
+        let leaf = self.params.leaf_size as usize;
         let mut a = 0;
         for digit in 0..8u64 {
             let b = a + run[a..].partition_point(|&k| (k >> shift) & 7 <= digit);
             if b > a {
                 // Consecutive octants that fit one leaf together become one leaf.
-                let leaf = self.params.leaf_size as usize;
-                match parts.last_mut() {
+                match parts.len.checked_sub(1).map(|l| &mut parts.part[l]) {
                     Some(last) if last.1 == lo + a && (last.1 - last.0) + (b - a) <= leaf && b - a <= leaf => {
                         last.1 = lo + b;
                     }
-                    _ => parts.push((lo + a, lo + b, level + 1)),
+                    _ => {
+                        parts.part[parts.len] = (lo + a, lo + b, level + 1);
+                        parts.len += 1;
+                    }
                 }
             }
             a = b;
@@ -357,35 +378,41 @@ impl Builder<'_> {
     }
 
     /// Completes the internal node at `at` from its children, which follow it in `out`.
-    fn internal(&self, out: &[NodeData], at: usize, lo: usize, hi: usize) -> NodeData {
-        let size = out.len() - at;
+    fn internal(&self, out: &Nodes, at: usize, lo: usize, hi: usize) -> NodeData {
+        let end = out.size.len();
         let mut child_at = [0usize; 8];
         let mut count = 0;
         let mut c = at + 1;
-        while c < out.len() {
+        while c < end {
             child_at[count] = c;
             count += 1;
-            c += out[c].size as usize;
+            c += out.size[c] as usize;
         }
         let children = &child_at[..count];
-        let mut d = out[at];
-        d.size = size as u32;
-        d.range = [lo as u32, (hi - lo) as u32];
+        let mut d = NodeData {
+            center: Vec3::ZERO,
+            radius: 0.0,
+            area: 0.0,
+            cone_cos: 1.0,
+            range: [lo as u32, (hi - lo) as u32],
+            size: (end - at) as u32,
+            sh_area: [0.0; 9],
+            sh_power: [0.0; 27],
+        };
         let (mut min, mut max) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
         for &c in children {
-            min = min.min(out[c].center - Vec3::splat(out[c].radius));
-            max = max.max(out[c].center + Vec3::splat(out[c].radius));
+            min = min.min(out.center[c] - Vec3::splat(out.radius[c]));
+            max = max.max(out.center[c] + Vec3::splat(out.radius[c]));
         }
         d.center = 0.5 * (min + max);
-        d.radius = children.iter().map(|&c| out[c].center.distance(d.center) + out[c].radius).fold(0.0, f32::max);
+        d.radius = children.iter().map(|&c| out.center[c].distance(d.center) + out.radius[c]).fold(0.0, f32::max);
         for &c in children {
-            let ch = &out[c];
-            d.area += ch.area;
+            d.area += out.area[c];
             for k in 0..9 {
-                d.sh_area[k] += ch.sh_area[k];
+                d.sh_area[k] += out.sh_area[c][k];
             }
             for k in 0..27 {
-                d.sh_power[k] += ch.sh_power[k];
+                d.sh_power[k] += out.sh_power[c][k];
             }
         }
         let axis = |sh: &Sh9| mean_normal(Vec3::new(sh[3], sh[1], sh[2]));
@@ -393,14 +420,61 @@ impl Builder<'_> {
         // Cone holding each child's cone: half-angle = max(angle to child axis + child's).
         let half = children
             .iter()
-            .map(|&c| {
-                let ch = &out[c];
-                mean.dot(axis(&ch.sh_area)).clamp(-1.0, 1.0).acos() + ch.cone_cos.clamp(-1.0, 1.0).acos()
-            })
+            .map(|&c| mean.dot(axis(&out.sh_area[c])).clamp(-1.0, 1.0).acos() + out.cone_cos[c].clamp(-1.0, 1.0).acos())
             .fold(0.0f32, f32::max)
             .min(std::f32::consts::PI);
         d.cone_cos = half.cos();
         d
+    }
+}
+
+impl Nodes {
+    fn with_capacity(n: usize) -> Self {
+        Nodes {
+            center: Vec::with_capacity(n),
+            radius: Vec::with_capacity(n),
+            area: Vec::with_capacity(n),
+            cone_cos: Vec::with_capacity(n),
+            range: Vec::with_capacity(n),
+            size: Vec::with_capacity(n),
+            sh_area: Vec::with_capacity(n),
+            sh_power: Vec::with_capacity(n),
+            ..Default::default()
+        }
+    }
+
+    fn push(&mut self, d: &NodeData) {
+        self.center.push(d.center);
+        self.radius.push(d.radius);
+        self.area.push(d.area);
+        self.cone_cos.push(d.cone_cos);
+        self.range.push(d.range);
+        self.size.push(d.size);
+        self.sh_area.push(d.sh_area);
+        self.sh_power.push(d.sh_power);
+    }
+
+    fn set(&mut self, i: usize, d: &NodeData) {
+        self.center[i] = d.center;
+        self.radius[i] = d.radius;
+        self.area[i] = d.area;
+        self.cone_cos[i] = d.cone_cos;
+        self.range[i] = d.range;
+        self.size[i] = d.size;
+        self.sh_area[i] = d.sh_area;
+        self.sh_power[i] = d.sh_power;
+    }
+
+    /// Appends `other`'s node columns (a subtree built apart).
+    fn append(&mut self, other: &Nodes) {
+        self.center.extend_from_slice(&other.center);
+        self.radius.extend_from_slice(&other.radius);
+        self.area.extend_from_slice(&other.area);
+        self.cone_cos.extend_from_slice(&other.cone_cos);
+        self.range.extend_from_slice(&other.range);
+        self.size.extend_from_slice(&other.size);
+        self.sh_area.extend_from_slice(&other.sh_area);
+        self.sh_power.extend_from_slice(&other.sh_power);
     }
 }
 
@@ -419,7 +493,7 @@ pub fn build(
     progress: &dyn Progress,
 ) -> Tree {
     let n = surfels.len();
-    progress.phase("sort", n as u64);
+    progress.phase("morton", n as u64);
     let bounds = crate::bounds::Aabb::from_points(surfels.position);
     let size = bounds.extent().max_element().max(f32::MIN_POSITIVE);
     let (min, scale) = (bounds.min, f64::from(1u32 << MORTON_LEVELS) / f64::from(size));
@@ -433,8 +507,11 @@ pub fn build(
             (crate::morton::encode(q(p.x, min.x), q(p.y, min.y), q(p.z, min.z)), i as u32)
         })
         .collect();
+    progress.advance(n as u64);
+    progress.phase("sort", n as u64);
     crate::radix_sort::sort_by_key(&mut order, |o| o.0);
     progress.advance(n as u64);
+    progress.phase("reorder", n as u64);
 
     let pick = |o: &(u64, u32)| o.1 as usize;
     let ts = TreeSurfels {
@@ -447,6 +524,7 @@ pub fn build(
     let sorted_emission: Option<Vec<Rgb>> = emission.map(|e| order.par_iter().map(|o| e[pick(o)]).collect());
     let keys: Vec<u64> = order.par_iter().map(|o| o.0).collect();
     drop(order);
+    progress.advance(n as u64);
 
     progress.phase("nodes", n as u64);
     let builder = Builder {
@@ -458,19 +536,7 @@ pub fn build(
         params: *params,
         progress,
     };
-    let data = if n == 0 { Vec::new() } else { builder.subtree(0, n, 0) };
-
-    let mut nodes = Nodes {
-        center: data.par_iter().map(|d| d.center).collect(),
-        radius: data.par_iter().map(|d| d.radius).collect(),
-        area: data.par_iter().map(|d| d.area).collect(),
-        cone_cos: data.par_iter().map(|d| d.cone_cos).collect(),
-        range: data.par_iter().map(|d| d.range).collect(),
-        size: data.par_iter().map(|d| d.size).collect(),
-        sh_area: data.par_iter().map(|d| d.sh_area).collect(),
-        sh_power: data.par_iter().map(|d| d.sh_power).collect(),
-        ..Default::default()
-    };
+    let mut nodes = if n == 0 { Nodes::default() } else { builder.subtree(0, n, 0) };
     if let Some(e) = &sorted_emission {
         let (emit_node, sh_emit) = emitted_power_sparse(&nodes, &ts, e);
         nodes.emit_node = emit_node;
