@@ -84,7 +84,7 @@ pub fn write_exr(path: &Path, image: &ChannelImage) -> Result<(), ImageError> {
     let layer =
         Layer::new((image.width, image.height), LayerAttributes::default(), encoding, AnyChannels::sort(channels));
     let tmp = temp_path(path);
-    Image::from_layer(layer).write().non_parallel().to_file(&tmp).map_err(|e| {
+    Image::from_layer(layer).write().to_file(&tmp).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         io(e.to_string())
     })?;
