@@ -239,6 +239,22 @@ struct NodeData {
     sh_power: [f32; 27],
 }
 
+impl NodeData {
+    /// A node over surfels `[lo, hi)` with `size` nodes in its subtree and nothing summed yet.
+    fn empty(lo: usize, hi: usize, size: u32) -> Self {
+        NodeData {
+            center: Vec3::ZERO,
+            radius: 0.0,
+            area: 0.0,
+            cone_cos: 1.0,
+            range: [lo as u32, (hi - lo) as u32],
+            size,
+            sh_area: [0.0; 9],
+            sh_power: [0.0; 27],
+        }
+    }
+}
+
 /// The parts a run splits into (at most 8): `[start, end)` and the next level.
 struct Parts {
     part: [(usize, usize, u32); 8],
@@ -338,16 +354,7 @@ impl Builder<'_> {
     }
 
     fn leaf(&self, lo: usize, hi: usize) -> NodeData {
-        let mut d = NodeData {
-            center: Vec3::ZERO,
-            radius: 0.0,
-            area: 0.0,
-            cone_cos: 1.0,
-            range: [lo as u32, (hi - lo) as u32],
-            size: 1,
-            sh_area: [0.0; 9],
-            sh_power: [0.0; 27],
-        };
+        let mut d = NodeData::empty(lo, hi, 1);
         if hi == lo {
             return d;
         }
@@ -389,16 +396,7 @@ impl Builder<'_> {
             c += out.size[c] as usize;
         }
         let children = &child_at[..count];
-        let mut d = NodeData {
-            center: Vec3::ZERO,
-            radius: 0.0,
-            area: 0.0,
-            cone_cos: 1.0,
-            range: [lo as u32, (hi - lo) as u32],
-            size: (end - at) as u32,
-            sh_area: [0.0; 9],
-            sh_power: [0.0; 27],
-        };
+        let mut d = NodeData::empty(lo, hi, (end - at) as u32);
         let (mut min, mut max) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
         for &c in children {
             min = min.min(out.center[c] - Vec3::splat(out.radius[c]));
