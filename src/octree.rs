@@ -507,7 +507,9 @@ pub fn build(
         .collect();
     progress.advance(n as u64);
     progress.phase("sort", n as u64);
-    crate::radix_sort::sort_by_key(&mut order, |o| o.0);
+    // (key, index) pairs are unique, so an unstable sort gives the stable order; for
+    // 63-bit keys rayon's pdqsort beats six radix passes (see crate::radix_sort).
+    order.par_sort_unstable();
     progress.advance(n as u64);
     progress.phase("reorder", n as u64);
 

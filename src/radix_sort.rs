@@ -1,8 +1,10 @@
 //! Parallel least-significant-digit radix sort by a `u64` key, stable, over only the key
 //! bits in use (the Morton keys of a scene's grid rarely need more than 30).
 //!
-//! Used for the surfelizer's cell sort and the point hierarchy's Morton order, where a
-//! comparison sort of tens of millions of records costs more than the rest of the stage.
+//! Used for the surfelizer's cell sort, where a comparison sort of tens of millions of
+//! 32-byte records costs more than the rest of the stage. (For the point hierarchy's
+//! 12-byte (key, index) pairs over 63 key bits, six passes lose to rayon's parallel
+//! pdqsort: measured 0.10 s against 0.035 s for 1 M pairs on 2 cores.)
 //! Records are moved whole (no index indirection), so each pass streams memory instead
 //! of gathering at random. Each pass: per-chunk digit histograms in parallel, then every
 //! chunk scatters into its own disjoint sub-slices of the output (split safely in

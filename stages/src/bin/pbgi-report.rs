@@ -61,7 +61,8 @@ struct Args {
     /// gather's samples per pixel, comma-separated [default: the shot's].
     #[arg(long, value_name = "N,...")]
     gather_spp: Option<String>,
-    /// The path tracer's samples per pixel, comma-separated [default: 1,4,16,64,256].
+    /// The path tracer's samples per pixel, comma-separated [default: 1,4,16,64,256,1024: up to
+    /// where its error meets gather's default, so the speed-up is interpolated, not extrapolated].
     #[arg(long, value_name = "N,...")]
     pt_spp: Option<String>,
     /// A gather flag set swept over the whole grid, `LABEL:--flag value ...` (split at
@@ -122,7 +123,7 @@ fn plan(args: &Args, shot: &ShotDesc) -> anyhow::Result<Plan> {
     }
     let shot_spp = shot.spp.to_string();
     let gather_spp = list_u(&args.gather_spp, "--gather-spp", &shot_spp, &shot_spp)?;
-    let pt_spp = list_u(&args.pt_spp, "--pt-spp", "1,4,16,64,256", "1,4,16")?;
+    let pt_spp = list_u(&args.pt_spp, "--pt-spp", "1,4,16,64,256,1024", "1,4,16")?;
     let mut variants = args.variants.iter().map(|v| report::parse_variant(v)).collect::<anyhow::Result<Vec<_>>>()?;
     if variants.is_empty() {
         variants.push(Variant { label: "pbgi".to_owned(), flags: Vec::new() });
