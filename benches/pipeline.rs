@@ -196,6 +196,15 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
         let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
         let (f_alone, f_shared) = (frames(&alone), frames(&shared));
+        // Flicker against the parallax tolerance ε (the default is FactorParams's).
+        let by_parallax: Vec<String> = [0.05f32, 0.1, 0.4]
+            .iter()
+            .map(|&parallax| {
+                let f = pbgi::factorized::FactorParams { parallax, ..Default::default() };
+                let p = pbgi::render::RenderParams { factorized: Some(f), ..alone };
+                format!("ε {parallax}: {:.4}", pbgi::metrics::flicker(&frames(&p), &reference))
+            })
+            .collect();
         // The reference's own noise sets a floor: two references of different seeds.
         let tracer2 = pbgi::path_tracer::Tracer {
             params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 4 },
@@ -214,6 +223,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             pbgi::metrics::flicker(&f_shared, &reference),
             pbgi::metrics::flicker(&reference2, &reference)
         );
+        println!("    factorized at other parallax tolerances: {}", by_parallax.join(", "));
     })
 }
 
