@@ -106,8 +106,25 @@ impl NodeRecord {
     }
 }
 
+/// Band weights applied to a node's SH before evaluation: f(ω) − f(−ω)/16 rather than
+/// f(ω), i.e. bands 0 and 2 times 15/16 and band 1 times 17/16 (f(−ω) flips band 1).
+///
+/// The 3-band projection of one disk's clamped cosine is A·(0.09375 + 0.5c + 0.46875c²),
+/// c = n·ω, which seen from straight behind (c = −1) is not 0 but 0.0625·A: a cluster
+/// holding both faces of a thin wall, or a slab lit on top, shows a sixteenth of its
+/// lit face's power to the dark side, and beside a sunlit face that is most of the light
+/// in the shade. Subtracting a sixteenth of the antipodal value makes the lobe
+/// A·(0.0879 + 0.53125c + 0.4395c²): exactly −0.004·A behind (clamped to 0), 1.059·A in
+/// front (1.0625 before), 0.088·A at grazing (0.094), and at every c within 0.073·A of
+/// max(0, c), as close as the projection or closer except between c = −0.8 and −0.35,
+/// where both ring below zero. It is linear, so sums of surfels keep it.
+const BACK_LOBE_CANCEL: [f32; 9] = {
+    let (even, odd) = (15.0 / 16.0, 17.0 / 16.0);
+    [even, odd, odd, odd, even, even, even, even, even]
+};
+
 /// A node's spherical harmonics (projected area, then reflected power R, G, B), beside
-/// its record in gather order.
+/// its record in gather order, with [`BACK_LOBE_CANCEL`] applied.
 #[derive(Clone, Copy, Debug)]
 #[repr(C)]
 pub(crate) struct NodeSh {
@@ -189,7 +206,13 @@ impl<'a> GatherTree<'a> {
             .collect();
         let sh = order
             .par_iter()
-            .map(|&i| NodeSh { area: view.sh_area[i as usize], power: view.sh_power[i as usize] })
+            .map(|&i| {
+                let (area, power) = (&view.sh_area[i as usize], &view.sh_power[i as usize]);
+                NodeSh {
+                    area: std::array::from_fn(|k| area[k] * BACK_LOBE_CANCEL[k]),
+                    power: std::array::from_fn(|k| power[k] * BACK_LOBE_CANCEL[k % 9]),
+                }
+            })
             .collect();
         let surfels = (0..view.position.len())
             .into_par_iter()
@@ -503,6 +526,23 @@ mod tests {
         // Clusters seen at grazing carry the 3-band SH error (see `sh`): about 2 % here,
         // where the ceiling reaches within 6° of the horizon.
         assert!((i.irradiance.x - exact).abs() < 0.03 * exact, "{} vs {exact}", i.irradiance.x);
+    }
+
+    #[test]
+    fn a_sheet_lit_on_one_face_shows_no_light_on_the_other() {
+        // Two faces of a thin sheet a spacing apart: one of radiance 1 facing −x, one of
+        // radiance 0 facing +x. Seen as clusters (σ large), the lit face's light must not
+        // come through: 3-band SH alone shows a sixteenth of it behind (BACK_LOBE_CANCEL).
+        let mut cloud = (SurfelColumns::default(), Vec::new());
+        plane_cloud(Vec3::new(-0.005, 0.0, 0.0), Vec3::Z, Vec3::Y, 1.0, 0.02, false, Rgb::ONE, &mut cloud);
+        plane_cloud(Vec3::new(0.005, 0.0, 0.0), Vec3::Y, Vec3::Z, 1.0, 0.02, false, Rgb::ZERO, &mut cloud);
+        let params = GatherParams { max_solid_angle: 1.0, ..Default::default() };
+        let (lit, lit_stats) = receiver_irradiance(&cloud, Vec3::new(-4.0, 0.0, 0.0), Vec3::X, &params);
+        let (dark, dark_stats) = receiver_irradiance(&cloud, Vec3::new(4.0, 0.0, 0.0), -Vec3::X, &params);
+        assert!(lit_stats.cluster_splats > 0 && dark_stats.cluster_splats > 0, "clusters were splatted");
+        let leak = dark.irradiance.x / lit.irradiance.x;
+        assert!(lit.irradiance.x > 0.1, "the lit side is lit: {}", lit.irradiance.x);
+        assert!(leak < 0.005, "{leak:.4} of the lit face shows through");
     }
 
     #[test]
