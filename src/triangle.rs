@@ -36,6 +36,27 @@ pub fn geometric_normal(v: &[Vec3; 3]) -> Option<Vec3> {
     (len > 0.0 && len.is_finite()).then(|| Vec3::new((c[0] / len) as f32, (c[1] / len) as f32, (c[2] / len) as f32))
 }
 
+/// Which triangles repeat an earlier one: the same three vertex positions in the same
+/// cyclic order (so the same winding; the two faces of a zero-thickness sheet, wound
+/// oppositely, are not duplicates). A face given twice would be sampled twice and shine
+/// twice in the point cloud, where a ray tracer sees one surface. Exact comparison: a
+/// face re-triangulated differently or moved by a rounding is not caught.
+pub fn duplicates(positions: &[[Vec3; 3]]) -> Vec<bool> {
+    // +0.0 folds −0.0 into 0.0, which compare equal as coordinates.
+    let bits = |v: Vec3| [(v.x + 0.0).to_bits(), (v.y + 0.0).to_bits(), (v.z + 0.0).to_bits()];
+    let mut seen = std::collections::HashSet::with_capacity(positions.len());
+    positions
+        .iter()
+        .map(|t| {
+            let b = t.map(bits);
+            // Rotate the smallest vertex first, keeping the cyclic order.
+            let first = (0..3).min_by_key(|&k| b[k]).unwrap_or(0);
+            let key = [b[first], b[(first + 1) % 3], b[(first + 2) % 3]];
+            !seen.insert(key)
+        })
+        .collect()
+}
+
 /// A triangle is degenerate when its area is zero or tiny against its longest edge
 /// squared: such slivers have no usable normal and sampling them only adds noise.
 pub fn is_degenerate(v: &[Vec3; 3]) -> bool {
@@ -96,5 +117,19 @@ mod tests {
         let stored = 0.5 * 0.101_562_5f64 * 0.101_562_5;
         assert!((a - stored).abs() < 1e-12, "{a}");
         assert!(!is_degenerate(&t));
+    }
+
+    #[test]
+    fn duplicates_are_the_same_vertices_in_the_same_cyclic_order() {
+        let (a, b, c, d) = (Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z);
+        let tris = [
+            [a, b, c],
+            [b, c, a],        // the first, rotated: a duplicate
+            [a, c, b],        // the other winding: the back face of a sheet, kept
+            [a, b, d],        // another triangle
+            [-0.0 * b, b, c], // −0.0 is 0.0: a duplicate of the first
+            [a, b, d],        // a duplicate of the fourth
+        ];
+        assert_eq!(duplicates(&tris), [false, true, false, false, true, true]);
     }
 }

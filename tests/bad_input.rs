@@ -48,6 +48,22 @@ fn degenerate_and_zero_area_triangles_are_skipped_with_a_warning() {
 }
 
 #[test]
+fn duplicate_triangles_are_dropped_with_a_warning() {
+    let d = quad_scene("");
+    // The quad twice (same winding), and once more wound the other way (kept: a sheet's back).
+    write(
+        d.path(),
+        "quad.obj",
+        "mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl white\nf 1 2 3 4\nf 1 2 3 4\nf 4 3 2 1\n",
+    );
+    let r = run("surfelize", &["scene.toml", "-o", "out"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("warning") && r.stderr.contains("dropped 2 duplicate triangles"), "{}", r.stderr);
+    let r = run("pbgi-dump", &["out/scene.pbgi"], d.path());
+    assert!(r.stdout.contains(" 4 triangles"), "{}", r.stdout);
+}
+
+#[test]
 fn empty_scene() {
     let d = quad_scene("");
     write(d.path(), "quad.obj", "# no faces\nv 0 0 0\n");

@@ -174,3 +174,55 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
         assert!(leak < 1.5e-2, "light leaks through the wall: {leak:.2e} of the lit room");
     }
 }
+
+/// A closed room lit by a ceiling lamp, with or without geometry a modeller leaves
+/// behind: a duplicated wall (the same quad twice), a degenerate and a zero-area
+/// triangle, and normals that are NaN or zero. Every stage must finish, every pixel be
+/// finite, and the room look as it does without them: the bad normals fall back to the
+/// geometric one, the degenerate triangles are skipped, and a face given twice is one
+/// surface: scene loading drops it (measured: the same means to the last digit; the
+/// bound 1 %; before duplicates were dropped the indirect light was 10.7 % brighter).
+#[test]
+fn degenerate_duplicate_triangles_and_bad_normals_render_like_the_clean_room() {
+    let mtl = "newmtl wall\nKd 0.7 0.7 0.7\nnewmtl red\nKd 0.8 0.1 0.1\nnewmtl lamp\nKd 0 0 0\nKe 15 15 15\n";
+    let room = |floor: &str, extra: &str, normals: &str| {
+        format!(
+            "mtllib room.mtl\n\
+             v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
+             v -0.3 0.99 -0.3\nv 0.3 0.99 -0.3\nv 0.3 0.99 0.3\nv -0.3 0.99 0.3\n\
+             v 0 -1 0\nv 0.5 -1 0\nv 1 -1 0\n\
+             {normals}\
+             usemtl wall\n\
+             f 1 2 3 4\nf 5 8 7 6\n{floor}\nf 4 3 7 8\nf 2 6 7 3\n\
+             usemtl red\nf 1 4 8 5\n\
+             usemtl lamp\nf 9 10 11 12\n\
+             {extra}"
+        )
+    };
+    let shots = "[[shot]]\nname = \"view\"\neye = [0.0, 0.0, 0.95]\ntarget = [-0.3, -0.5, -1.0]\nfov = 70\n\
+                 width = 32\nheight = 32\nspp = 2\n";
+    let scene = "[[geometry]]\nobj = \"room.obj\"\n[bake]\nsurfel_count = 20000\n";
+    let render = |obj: &str| {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "room.mtl", mtl);
+        write(d.path(), "room.obj", obj);
+        write(d.path(), "scene.toml", scene);
+        bake_and_gather(d.path(), shots, &[])
+    };
+    let clean = render(&room("f 1 5 6 2", "", ""));
+    // The red wall again (a duplicate), collinear and repeated-vertex triangles, and the
+    // floor given NaN and zero vertex normals.
+    let messy = render(&room(
+        "f 1//1 5//2 6//2 2//1",
+        "usemtl red\nf 1 4 8 5\nusemtl wall\nf 13 14 15\nf 14 14 14\n",
+        "vn nan 0 0\nvn 0 0 0\n",
+    ));
+    for layer in ["beauty", "indirect"] {
+        for c in ["R", "G"] {
+            let name = format!("{layer}.{c}");
+            let (a, b) = (mean(clean.channel(&name).unwrap()), mean(messy.channel(&name).unwrap()));
+            eprintln!("bad geometry: {name} clean {a:.5} messy {b:.5} ({:+.2} %)", 100.0 * (b / a - 1.0));
+            assert!((b / a - 1.0).abs() < 0.01, "{name}: {b} against {a} without the bad geometry");
+        }
+    }
+}

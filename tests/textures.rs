@@ -198,9 +198,11 @@ fn the_sponza_scene_loads_with_its_textures_when_the_data_is_present() {
     let scene = root().join("scenes/sponza/scene.toml");
     let r = run("surfelize", &[scene.to_str().unwrap(), "-o", "out", "--count", "20000"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
-    assert!(!r.stderr.contains("warning"), "{}", r.stderr);
+    // The one warning: two of its 66 445 triangles repeat others.
+    let warnings: Vec<&str> = r.stderr.lines().filter(|l| l.contains("warning")).collect();
+    assert!(warnings.len() == 1 && warnings[0].contains("dropped 2 duplicate triangles"), "{}", r.stderr);
     let said = format!("{}{}", r.stdout, r.stderr);
-    assert!(said.contains("66445 triangles, 10 textures"), "{said}");
+    assert!(said.contains("66443 triangles, 10 textures"), "{said}");
     // Textured surfels are not all their materials' Kd: the reflectance varies.
     let dump = run("pbgi-dump", &["-v", "out/surfels.pbgi"], d.path());
     assert_eq!(dump.status, 0, "{}", dump.stderr);

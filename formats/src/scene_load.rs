@@ -8,7 +8,8 @@
 //! `map_Kd` (reflectance) and `map_d` (cut-out mask) textures are loaded relative to their
 //! MTL file, each file once ([`crate::texture_load`]), unless `[scene] textures = false`;
 //! a texture that cannot be read or decoded is a warning naming it, and the material falls
-//! back to `Kd` (or to no cut-out).
+//! back to `Kd` (or to no cut-out). Triangles repeating an earlier one (same vertices,
+//! same winding, in any file: [`pbgi::triangle::duplicates`]) are dropped with a warning.
 
 use crate::container::InputRecord;
 use crate::fingerprint::{self, Fingerprint, Fingerprinter};
@@ -153,6 +154,16 @@ pub fn load_with(path: &Path, no_textures: bool) -> Result<LoadedScene, SceneLoa
     }
     if scene.mesh.is_empty() {
         return Err(SceneLoadError::Empty { path: path.to_owned(), degenerate });
+    }
+    let duplicate = pbgi::triangle::duplicates(&scene.mesh.positions);
+    let dropped = duplicate.iter().filter(|&&d| d).count();
+    if dropped > 0 {
+        let keep: Vec<u32> = (0..duplicate.len() as u32).filter(|&t| !duplicate[t as usize]).collect();
+        scene.mesh = scene.mesh.permuted(&keep);
+        warnings.push(format!(
+            "{}: dropped {dropped} duplicate triangles (the same three vertices and winding as an earlier one; the first one's material is kept)",
+            path.display()
+        ));
     }
     for o in &desc.materials {
         apply_override(&mut scene.materials, o, &desc.path)?;
@@ -315,7 +326,7 @@ mod tests {
         std::fs::write(d.path().join("m.mtl"), "newmtl white\nKd 0.8 0.7 0.6\nnewmtl lamp\nKd 0.5 0.5 0.5\nKe 4 3 2\nnewmtl chrome\nillum 5\nKs 0.9 0.9 0.9\n").unwrap();
         std::fs::write(
             d.path().join("a.obj"),
-            "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 2 2\nusemtl white\nf 1 2 3 4\nusemtl lamp\nf 1 2 3\nusemtl chrome\nf 1 3 4\nf 1 1 1\n",
+            "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 2 2\nv 1 0 1\nv 0 1 1\nusemtl white\nf 1 2 3 4\nusemtl lamp\nf 1 2 6\nusemtl chrome\nf 1 4 7\nf 1 1 1\n",
         )
         .unwrap();
         std::fs::write(d.path().join("scene.toml"), toml).unwrap();
