@@ -637,5 +637,29 @@ mod tests {
         let mut sums = vec![PixelSum::default(); 64];
         render_pass(&tracer, &camera, 0, 1, &mut sums);
         assert!(sums.iter().all(|s| s.beauty == Rgb::ZERO));
+
+        // Stiff lobes (issue 8): glossy with a Phong exponent of 1e4 or a GGX roughness of
+        // 1e-3 in place of the mirror, same specular 0.8, see the same emitter, uniform
+        // within the lobe's width of the mirror direction: the pixel is 5 times the
+        // lobe's directional albedo. The normalised modified Phong lobe's tends to
+        // 0.8·cosθ for a sharp lobe (its cosθ factor), GGX's to the mirror's 0.8.
+        // Measured at 64 spp: every pixel within 1.6 % of that; the bound is 3 %.
+        use crate::material::Lobe;
+        for lobe in [Lobe::Phong { exponent: 1e4 }, Lobe::Ggx { roughness: 1e-3 }] {
+            let glossy = Material { kind: MaterialKind::Glossy { lobe }, ..materials[0].clone() };
+            let materials = [glossy, materials[1].clone()];
+            let sampler = LightSampler::new(&set, &caster, &materials, 1.0);
+            let tracer =
+                Tracer { materials: &materials, sampler, params: TraceParams { max_depth: None, seed: 2 }, ..tracer };
+            let mut sums = vec![PixelSum::default(); 64];
+            render_pass(&tracer, &camera, 0, 64, &mut sums);
+            for (p, s) in sums.iter().enumerate() {
+                let v = s.beauty / 64.0;
+                let cos = camera.direction((p % 8) as f32 + 0.5, (p / 8) as f32 + 0.5).normalize().dot(-Vec3::Z);
+                let want = if matches!(lobe, Lobe::Phong { .. }) { 4.0 * cos } else { 4.0 };
+                assert!(v.is_finite(), "{lobe:?}: {v}");
+                assert!((v.x - want).abs() < 0.03 * want, "{lobe:?}: {} against {want}", v.x);
+            }
+        }
     }
 }
