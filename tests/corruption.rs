@@ -115,7 +115,7 @@ width = 8\nheight = 8\nspp = 1\n";
 /// A small bake of the Cornell box with a glossy wall (so direct.pbgi has incident
 /// lobes), a point light and a sky besides the emissive quad (so every light variant is
 /// stored), in `dir/out`; shots in `dir/shots.toml`.
-fn bake(dir: &Path) -> PathBuf {
+fn baked_scene(dir: &Path) -> PathBuf {
     let scene = dir.join("scene");
     std::fs::create_dir_all(&scene).unwrap();
     for f in ["cornell-box.obj", "cornell-box.mtl"] {
@@ -132,14 +132,7 @@ fn bake(dir: &Path) -> PathBuf {
          [gather]\nlight_samples = 1\nsky_samples = 1\nresolution = 8\n",
     );
     write(dir, "shots.toml", SHOTS);
-    for (stage, args) in [
-        ("surfelize", vec!["scene/scene.toml", "-o", "out", "-q"]),
-        ("bake-direct", vec!["out", "-q"]),
-        ("build-tree", vec!["out", "-q"]),
-    ] {
-        let r = run(stage, &args, dir);
-        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
-    }
+    bake(dir, "scene/scene.toml", "out");
     dir.join("out")
 }
 
@@ -451,7 +444,7 @@ fn corrupt_kind(kind: Kind, baked: &Path, shots: &Path) -> (Counts, Vec<String>)
 #[test]
 fn every_archive_kind_refuses_truncations_and_bit_flips_cleanly() {
     let d = tempfile::tempdir().unwrap();
-    let baked = bake(d.path());
+    let baked = baked_scene(d.path());
     let shots = d.path().join("shots.toml");
     let started = std::time::Instant::now();
     // One thread per kind (they share nothing but the baked inputs, read only).

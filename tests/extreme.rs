@@ -20,14 +20,7 @@ fn inward_cube(dir: &Path, mtl: &str) {
 
 fn bake_and_gather(dir: &Path, shots: &str, extra: &[&str]) -> image_io::ChannelImage {
     write(dir, "shots.toml", shots);
-    for (stage, args) in [
-        ("surfelize", vec!["scene.toml", "-o", "out", "-q"]),
-        ("bake-direct", vec!["out", "-q"]),
-        ("build-tree", vec!["out", "-q"]),
-    ] {
-        let r = run(stage, &args, dir);
-        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
-    }
+    bake(dir, "scene.toml", "out");
     let mut args = vec!["out", "--shots", "shots.toml", "-q"];
     args.extend_from_slice(extra);
     let r = run("gather", &args, dir);

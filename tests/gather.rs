@@ -28,22 +28,11 @@ fn small_cornell(dir: &Path, surfels: u32) -> PathBuf {
     scene
 }
 
-fn bake(dir: &Path) {
-    for (stage, args) in [
-        ("surfelize", vec!["scene/scene.toml", "-o", "out", "-q"]),
-        ("bake-direct", vec!["out", "-q"]),
-        ("build-tree", vec!["out", "-q"]),
-    ] {
-        let r = run(stage, &args, dir);
-        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
-    }
-}
-
 #[test]
 fn renders_every_layer_finite_and_the_same_bytes_whatever_the_thread_count() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 3000);
-    bake(d.path());
+    bake(d.path(), "scene/scene.toml", "out");
     let render = |threads: &str, out: &str| {
         let r = run("gather", &["out", "--shots", "scene/shots.toml", "--threads", threads, "-o", out], d.path());
         assert_eq!(r.status, 0, "{}", r.stderr);
@@ -89,7 +78,7 @@ fn renders_every_layer_finite_and_the_same_bytes_whatever_the_thread_count() {
 fn factorized_gather_is_deterministic_close_to_per_receiver_and_reports_its_clusters() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 3000);
-    bake(d.path());
+    bake(d.path(), "scene/scene.toml", "out");
     let render = |out: &str, extra: &[&str]| {
         std::fs::create_dir_all(d.path().join(out)).unwrap();
         let mut args = vec!["out", "--shots", "scene/shots.toml", "--shot", "small", "-q", "-o", out];
@@ -126,7 +115,7 @@ fn factorized_gather_is_deterministic_close_to_per_receiver_and_reports_its_clus
 fn writes_the_microbuffer_a_pixel_sees() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 2000);
-    bake(d.path());
+    bake(d.path(), "scene/scene.toml", "out");
     let r = run(
         "gather",
         &["out", "--shots", "scene/shots.toml", "--shot", "small", "--microbuffer", "20,16", "-q"],
@@ -150,7 +139,7 @@ fn writes_the_microbuffer_a_pixel_sees() {
 fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 1000);
-    bake(d.path());
+    bake(d.path(), "scene/scene.toml", "out");
     let r = run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "top"], d.path());
     assert_clean_failure(&r, "shots.toml", "no shot named `top` (shots: small, side)");
     let r = run("gather", &["out", "--shots", "scene/shots.toml", "--max-solid-angel", "0.1"], d.path());
@@ -165,13 +154,7 @@ fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
         "other.toml",
         "[[geometry]]\nobj = \"cornell-box.obj\"\n[bake]\nsurfel_count = 1200\n",
     );
-    for (stage, args) in [
-        ("surfelize", vec!["scene/other.toml", "-o", "other", "-q"]),
-        ("bake-direct", vec!["other", "-q"]),
-        ("build-tree", vec!["other", "-q"]),
-    ] {
-        assert_eq!(run(stage, &args, d.path()).status, 0);
-    }
+    bake(d.path(), "scene/other.toml", "other");
     std::fs::copy(d.path().join("other/tree.pbgi"), d.path().join("out/tree.pbgi")).unwrap();
     let r = run("gather", &["out", "--shots", "scene/shots.toml"], d.path());
     assert_clean_failure(&r, "tree.pbgi", "build-tree");

@@ -37,6 +37,19 @@ pub fn run(name: &str, args: &[&str], cwd: &Path) -> Run {
     }
 }
 
+/// Runs surfelize, bake-direct and build-tree in `cwd` on `scene_toml` into `out`
+/// (quietly), failing the test with the stage's stderr if one fails.
+pub fn bake(cwd: &Path, scene_toml: &str, out: &str) {
+    for (stage, args) in [
+        ("surfelize", vec![scene_toml, "-o", out, "-q"]),
+        ("bake-direct", vec![out, "-q"]),
+        ("build-tree", vec![out, "-q"]),
+    ] {
+        let r = run(stage, &args, cwd);
+        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
+    }
+}
+
 /// A scratch folder with a unit-quad OBJ, its MTL and a scene.toml (`extra` appended).
 pub fn quad_scene(extra: &str) -> tempfile::TempDir {
     let d = tempfile::tempdir().expect("temp dir");
