@@ -22,16 +22,25 @@
 //! within a texel add up as fractions and need none (enlarging those hid a tenth of the
 //! Cornell box's indirect light behind the silhouettes of every texel).
 //!
-//! Per texel: the nearest surface's radiance sum S and exact coverage c, its enlarged
-//! coverage o, and the energy E_b and coverage c_b of what lies behind it. A splat of
-//! exact coverage a and enlarged coverage a′:
-//! - on the nearest surface: S ← S + aL, c ← c + a, o ← o + a′;
-//! - in front of it: (E_b, c_b) ← (S, c) + (1 − min(o, 1))·(E_b, c_b), then it is the
-//!   nearest surface (S = aL, c = a, o = a′);
-//! - behind it: E_b ← E_b + aL, c_b ← c_b + a.
+//! Per texel, three layers: the nearest surface (radiance sum S₁ with exact coverage c₁
+//! and enlarged coverage o₁), the second-nearest (S₂, c₂, o₂), and the energy E_b and
+//! coverage c_b of all the rest. A splat joins the layer whose surface it lies on; a
+//! splat in front of a layer pushes it back (the second, with what it leaves open of
+//! the rest, folds into the rest); a splat behind both adds to the rest. Two layers,
+//! not one: a closed object's far side (black where it is turned away) must hide what
+//! lies beyond the gaps its near side leaves (a box's sides, a wall one surfel thick);
+//! with one layer, 0.9 % of a lit room showed through such a wall and Sponza's indirect
+//! light came out 4 % too bright on average and 14 % off per pixel (9.5 % now).
 //!
-//! The texel's energy is S + (1 − min(o, 1))·E_b and its covered share c + (1 − min(o, 1))·c_b
-//! (the energy of a world of radiance 1, so the open fraction and irradiance agree).
+//! Compositing front to back, a layer behind shows through the open share 1 − min(o, 1)
+//! of those in front as what it is suggests ([`Microbuffer::composite`]): a far side
+//! turned away lies inside its near side's outline (it hides only where it reaches
+//! beyond the front's coverage); anything else lies beside what is in front where its
+//! coverage fits in the open share (a floor meeting a wall in front of it), so that a
+//! texel cut by a silhouette keeps both surfaces' light. Multiplying coverages instead
+//! (independent layers) lost 10 % of the irradiance under a ceiling in a box of black
+//! walls and 8 % above a black block, all at its silhouettes.
+//!
 //! Splats belong to the nearest surface when their normals agree (cos > 0.5) and the
 //! splat lies on its plane within both splats' tolerances (a cluster's thickness), or
 //! within the sagitta a smooth surface bending between the two normals would have: a
@@ -192,12 +201,20 @@ pub struct Microbuffer {
     pub coverage: Vec<f32>,
     /// The sum of the enlarged coverages (o), capped at 1 when used.
     pub occlusion: Vec<f32>,
-    /// Light from farther surfaces that the nearest one left open, as energy.
+    /// The second-nearest surface, held like the nearest: depth, radiance sum S₂, exact
+    /// coverage c₂ and enlarged coverage o₂ (0: none yet).
+    pub depth2: Vec<f32>,
+    pub radiance2: Vec<Rgb>,
+    pub coverage2: Vec<f32>,
+    pub occlusion2: Vec<f32>,
+    /// Light from the surfaces beyond the second that it left open, as energy (E_b).
     pub behind: Vec<Rgb>,
     /// The coverage of those farther surfaces, summed like their light (for occlusion).
     pub behind_cover: Vec<f32>,
     /// The nearest surface of each texel (its first splat's).
     front: Vec<SplatSurface>,
+    /// The second-nearest surface of each texel.
+    front2: Vec<SplatSurface>,
     /// Receiver frame: tangent, bitangent, normal.
     frame: [Vec3; 3],
     /// Traversal stack, kept here so that gathers reuse its allocation.
@@ -267,6 +284,29 @@ pub struct Integral {
     pub ambient: f32,
 }
 
+/// The share of what lies behind a surface of enlarged coverage `o` that shows, when
+/// what lies behind covers `c` of the texel: its coverage fits in the open 1 − o if it
+/// can (min(c, 1 − o) of the texel, as where a floor meets a wall in front of it: the
+/// two are side by side, not one over the other), as a fraction of c.
+#[inline]
+fn seen_share(o: f32, c: f32) -> f32 {
+    let open = 1.0 - o.min(1.0);
+    if c > open { open / c } else { 1.0 }
+}
+
+/// Whether splat surface `s` is the surface `f` already in a texel: facing alike, and on
+/// `f`'s plane within both tolerances or within the sagitta |offset|·|n_f − n|/2 of a
+/// smooth surface bending from one normal to the other (a concave bowl seen at grazing).
+/// A plane, not a depth band: a wall seen edge-on spans any depth within a texel, while
+/// a parallel occluder just in front of it is off its plane.
+#[inline]
+fn same_surface(f: &SplatSurface, s: &SplatSurface) -> bool {
+    let offset = s.point - f.point;
+    let bend = (f.normal - s.normal).length_squared() * offset.length_squared();
+    let off_plane = f.normal.dot(offset).abs() - (f.tolerance + s.tolerance);
+    f.normal.dot(s.normal) > 0.5 && (off_plane <= 0.0 || 4.0 * off_plane * off_plane <= bend)
+}
+
 impl Microbuffer {
     pub fn new(res: usize) -> Self {
         let n = res * res;
@@ -276,9 +316,14 @@ impl Microbuffer {
             radiance: vec![Rgb::ZERO; n],
             coverage: vec![0.0; n],
             occlusion: vec![0.0; n],
+            depth2: vec![f32::INFINITY; n],
+            radiance2: vec![Rgb::ZERO; n],
+            coverage2: vec![0.0; n],
+            occlusion2: vec![0.0; n],
             behind: vec![Rgb::ZERO; n],
             behind_cover: vec![0.0; n],
             front: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
+            front2: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
             frame: [Vec3::X, Vec3::Y, Vec3::Z],
             stack: Vec::new(),
             origin: Vec3::ZERO,
@@ -292,6 +337,10 @@ impl Microbuffer {
         self.radiance.fill(Rgb::ZERO);
         self.coverage.fill(0.0);
         self.occlusion.fill(0.0);
+        self.depth2.fill(f32::INFINITY);
+        self.radiance2.fill(Rgb::ZERO);
+        self.coverage2.fill(0.0);
+        self.occlusion2.fill(0.0);
         self.behind.fill(Rgb::ZERO);
         self.behind_cover.fill(0.0);
         let (t, b) = orthonormal_basis(normal);
@@ -344,13 +393,25 @@ impl Microbuffer {
             self.radiance[t] = half.radiance[s];
             self.coverage[t] = half.coverage[s];
             self.behind[t] = half.behind[s];
+            self.occlusion2[t] = half.occlusion2[s];
+            self.radiance2[t] = half.radiance2[s];
+            self.coverage2[t] = half.coverage2[s];
+            let shift = offset.dot(*world);
             if half.occlusion[s] == 0.0 {
                 self.depth[t] = f32::INFINITY;
+                self.depth2[t] = f32::INFINITY;
                 continue;
             }
             let f = &half.front[s];
-            self.depth[t] = half.depth[s] - offset.dot(*world);
+            self.depth[t] = half.depth[s] - shift;
             self.front[t] = SplatSurface { point: f.point - offset, ..*f };
+            if half.occlusion2[s] == 0.0 {
+                self.depth2[t] = f32::INFINITY;
+                continue;
+            }
+            let f = &half.front2[s];
+            self.depth2[t] = half.depth2[s] - shift;
+            self.front2[t] = SplatSurface { point: f.point - offset, ..*f };
         }
     }
 
@@ -374,17 +435,64 @@ impl Microbuffer {
     }
 
     /// Texel `t`'s energy: the nearest surface's splats with their exact coverages, and
-    /// what lies behind through the share its enlarged coverage leaves open.
+    /// what lies behind (the second surface, and beyond it the rest) through the share
+    /// the nearest surface's enlarged coverage leaves open.
     #[inline]
     pub fn texel_energy(&self, t: usize) -> Rgb {
-        self.radiance[t] + (1.0 - self.occlusion[t].min(1.0)) * self.behind[t]
+        self.composite(t).0
     }
 
     /// Texel `t`'s covered share, counted as its energy would be were every surface of
     /// radiance 1 (so that occlusion is the irradiance of a white world, as it must be).
     #[inline]
     pub fn texel_cover(&self, t: usize) -> f32 {
-        self.coverage[t] + (1.0 - self.occlusion[t].min(1.0)) * self.behind_cover[t]
+        self.composite(t).1
+    }
+
+    /// Energy and covered share of texel `t`, its three layers composited front to back.
+    /// How a layer behind shares the texel with the open part of the layers in front
+    /// depends on what it is:
+    /// - a second surface turned away (black, opaque: the far side of a solid or of a
+    ///   thin wall) lies behind the near side, nested in its outline: it first overlaps
+    ///   the front's coverage and hides only what it covers beyond it. Where the front
+    ///   has gaps inside its outline, the far side fills them (what lies beyond a box or
+    ///   a wall does not show through); at a silhouette it hides nothing more (a box's
+    ///   sides, seen from above inside its top's outline, must not darken the floor
+    ///   around it: they did by 12–23 % of the silhouette texels);
+    /// - anything else fits in the open part if it can ([`seen_share`]): side by side
+    ///   with what is in front, as where a floor meets the wall in front of it.
+    #[inline]
+    fn composite(&self, t: usize) -> (Rgb, f32) {
+        let (s1, c1) = (self.radiance[t], self.coverage[t]);
+        let o1 = self.occlusion[t].min(1.0);
+        let (er, cr) = (self.behind[t], self.behind_cover[t]);
+        if self.occlusion2[t] == 0.0 {
+            let share = seen_share(o1, cr);
+            return (s1 + share * er, c1 + share * cr);
+        }
+        let (s2, c2, o2) = (self.radiance2[t], self.coverage2[t], self.occlusion2[t].min(1.0));
+        // Turned away and black: what a one-sided surface shows from behind (a cluster
+        // whose axis is turned away but that shines is partly facing: not a far side).
+        let f2 = &self.front2[t];
+        if f2.normal.dot(f2.point) > 0.0 && s2 == Rgb::ZERO {
+            let open1 = 1.0 - o1;
+            let seen2 = (o2 - o1).clamp(0.0, open1);
+            let frac2 = seen2 / o2;
+            let share = seen_share(1.0 - (open1 - seen2), cr);
+            (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
+        } else {
+            let (b, bc) = self.second_over_rest(t);
+            let share = seen_share(o1, bc);
+            (s1 + share * b, c1 + share * bc)
+        }
+    }
+
+    /// The second surface over the rest, as energy and covered share (for folding it
+    /// into the rest when a nearer surface arrives).
+    #[inline]
+    fn second_over_rest(&self, t: usize) -> (Rgb, f32) {
+        let share = seen_share(self.occlusion2[t], self.behind_cover[t]);
+        (self.radiance2[t] + share * self.behind[t], self.coverage2[t] + share * self.behind_cover[t])
     }
 
     /// Adds a splat covering texel `t` by `a` (exact footprint) and `o` (enlarged one), at
@@ -394,7 +502,6 @@ impl Microbuffer {
         if o <= 0.0 {
             return;
         }
-        let zt = self.depth[t];
         if self.occlusion[t] == 0.0 {
             self.depth[t] = z;
             self.radiance[t] = a * l;
@@ -403,37 +510,65 @@ impl Microbuffer {
             self.front[t] = *surface;
             return;
         }
-        // Same surface: facing alike, and on the front's plane within both tolerances or
-        // within the sagitta |offset|·|n_f − n|/2 of a smooth surface bending from one
-        // normal to the other (a concave bowl seen at grazing). A plane, not a depth band:
-        // a wall seen edge-on spans any depth within a texel, while a parallel occluder
-        // just in front of it is off its plane.
-        let f = &self.front[t];
-        let offset = surface.point - f.point;
-        let bend = (f.normal - surface.normal).length_squared() * offset.length_squared();
-        let off_plane = f.normal.dot(offset).abs() - (f.tolerance + surface.tolerance);
-        let same = f.normal.dot(surface.normal) > 0.5 && (off_plane <= 0.0 || 4.0 * off_plane * off_plane <= bend);
-        if same {
+        if same_surface(&self.front[t], surface) {
             self.radiance[t] += a * l;
             self.coverage[t] += a;
             self.occlusion[t] += o;
-            self.depth[t] = zt.min(z);
-        } else if z < zt {
-            // A nearer surface: the old one, with what it left open of the rest, is now
-            // the light from behind.
-            self.behind[t] = self.texel_energy(t);
-            self.behind_cover[t] = self.texel_cover(t);
+            self.depth[t] = self.depth[t].min(z);
+            return;
+        }
+        if z < self.depth[t] {
+            // A nearer surface: the old nearest becomes the second, and the old second,
+            // with what it left open, joins the rest behind.
+            self.demote_second(t);
+            self.depth2[t] = self.depth[t];
+            self.radiance2[t] = self.radiance[t];
+            self.coverage2[t] = self.coverage[t];
+            self.occlusion2[t] = self.occlusion[t];
+            self.front2[t] = self.front[t];
             self.depth[t] = z;
             self.radiance[t] = a * l;
             self.coverage[t] = a;
             self.occlusion[t] = o;
             self.front[t] = *surface;
+            return;
+        }
+        // Behind the nearest surface: the second layer, depth-tested the same way, so
+        // that a closed object's far side (black when turned away) hides what lies
+        // beyond its near side's gaps.
+        if self.occlusion2[t] == 0.0 {
+            self.set_second(t, a, o, l, z, surface);
+        } else if same_surface(&self.front2[t], surface) {
+            self.radiance2[t] += a * l;
+            self.coverage2[t] += a;
+            self.occlusion2[t] += o;
+            self.depth2[t] = self.depth2[t].min(z);
+        } else if z < self.depth2[t] {
+            self.demote_second(t);
+            self.set_second(t, a, o, l, z, surface);
         } else {
-            // Behind the nearest surface: seen through what it leaves open, in the end.
-            // Exact coverages, so that a surface behind adds up to its energy.
+            // Beyond both: seen through what they leave open, in the end. Exact
+            // coverages, so that a surface behind adds up to its energy.
             self.behind[t] += a * l;
             self.behind_cover[t] += a;
         }
+    }
+
+    /// Folds the second surface, with what it leaves open of the rest, into the rest.
+    #[inline]
+    fn demote_second(&mut self, t: usize) {
+        if self.occlusion2[t] > 0.0 {
+            (self.behind[t], self.behind_cover[t]) = self.second_over_rest(t);
+        }
+    }
+
+    #[inline]
+    fn set_second(&mut self, t: usize, a: f32, o: f32, l: Rgb, z: f32, surface: &SplatSurface) {
+        self.depth2[t] = z;
+        self.radiance2[t] = a * l;
+        self.coverage2[t] = a;
+        self.occlusion2[t] = o;
+        self.front2[t] = *surface;
     }
 
     /// Splats an item seen in local direction `dir` (unit, z > 0) at distance `dist`,
@@ -650,6 +785,52 @@ mod tests {
             assert_eq!(fresh.radiance, reused.radiance, "normal {n}");
             assert_eq!(fresh.depth, reused.depth, "normal {n}");
         }
+    }
+
+    #[test]
+    fn a_far_side_hides_what_its_near_sides_gaps_show_and_silhouettes_keep_both() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        // A texel's centre direction, so that splats under a texel stay in it.
+        let t = 5 * 16 + 7;
+        let dir = l.direction[t];
+        let facing = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01 };
+        let away = |d: f32| SplatSurface { point: dir * d, normal: dir, tolerance: 0.01 };
+        let sub = |share: f32| share * l.texel_solid_angle;
+        // A dark near face with a 20 % gap, the box's far side (turned away, black) behind
+        // it, and a lit wall beyond: the far side fills the gap.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.8), Rgb::ZERO, &facing(1.0));
+        mb.splat_square(&l, dir, 1.5, sub(1.0), Rgb::ZERO, &away(1.5));
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &facing(3.0));
+        assert!(mb.texel_energy(t).x < 1e-4, "light through a closed box: {}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+        // One layer would have let it through: without the far side, 20 % shows.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.8), Rgb::ZERO, &facing(1.0));
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &facing(3.0));
+        assert!((mb.texel_energy(t).x - 0.2).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // A silhouette: a black top over 60 % of the texel, its far side (a sliver
+        // inside the top's outline) behind, and the lit floor over the whole texel:
+        // the open 40 % shows the floor in full, whatever order the splats come in.
+        for order in [[0, 1, 2], [2, 1, 0], [1, 2, 0]] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            for k in order {
+                match k {
+                    0 => mb.splat_square(&l, dir, 1.0, sub(0.6), Rgb::ZERO, &facing(1.0)),
+                    1 => mb.splat_square(&l, dir, 1.2, sub(0.1), Rgb::ZERO, &away(1.2)),
+                    _ => mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &facing(2.0)),
+                }
+            }
+            assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
+        }
+        // Side by side: a black wall over 30 % of the texel in front of a floor that
+        // ends where the wall begins (70 %): the floor's light is all seen.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &facing(1.0));
+        mb.splat_square(&l, dir, 2.0, sub(0.7), Rgb::ONE, &facing(2.0));
+        assert!((mb.texel_energy(t).x - 0.7).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
     }
 
     #[test]

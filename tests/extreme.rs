@@ -127,9 +127,10 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// back-to-back sheets), with a lamp in the left room only. No path of light reaches the
 /// right room, so its render must be black but for leaks through the wall; the bound is
 /// a fraction of the lit room's brightness. Direct light is exact (0: shadow rays are
-/// watertight); gathered light leaks 0.8–0.9 % (measured), through the gaps that the
-/// wall's splats leave at grazing angles for what lies behind it. The issue asks for no
-/// leak: this bound is a guard against it growing, not the goal.
+/// watertight); gathered light leaks 0.42–0.51 % (measured; 0.88–0.96 % before the
+/// microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the near
+/// sheet's splats leave at grazing angles). The issue asks for no leak: this bound is a
+/// guard against it growing, not the goal.
 #[test]
 fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
     let d = tempfile::tempdir().unwrap();
@@ -164,7 +165,7 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
         eprintln!("thin wall {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
         assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
         assert_eq!(direct, 0.0, "direct light through the wall");
-        assert!(leak < 1.5e-2, "light leaks through the wall: {leak:.2e} of the lit room");
+        assert!(leak < 1e-2, "light leaks through the wall: {leak:.2e} of the lit room");
     }
 }
 
