@@ -657,10 +657,8 @@ mod tests {
         for w in by_res.windows(2) {
             assert!(w[1] < w[0], "error by resolution {by_res:?}");
         }
-        // Measured 1.9 % at the finest setting (1.2 % with one layer behind the nearest
-        // surface: the emitter's curved clusters now hide each other where they are not
-        // told to be one surface, two receivers 4 and 10 % dark).
-        assert!(by_sigma[3] < 0.02 && by_res[3] < 0.02, "{by_sigma:?} {by_res:?}");
+        // Measured 1.3 % at the finest setting.
+        assert!(by_sigma[3] < 0.015 && by_res[3] < 0.015, "{by_sigma:?} {by_res:?}");
     }
 
     #[test]

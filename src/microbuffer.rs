@@ -29,17 +29,19 @@
 //! the rest, folds into the rest); a splat behind both adds to the rest. Two layers,
 //! not one: a closed object's far side (black where it is turned away) must hide what
 //! lies beyond the gaps its near side leaves (a box's sides, a wall one surfel thick);
-//! with one layer, 0.9 % of a lit room showed through such a wall and Sponza's indirect
-//! light came out 4 % too bright on average and 14 % off per pixel (9.5 % now).
+//! with one layer, 0.9 % of a lit room showed through such a wall (0.4 % now) and
+//! Sponza's atrium came out 14 % off per pixel (9.3 % now).
 //!
 //! Compositing front to back, a layer behind shows through the open share 1 − min(o, 1)
 //! of those in front as what it is suggests ([`Microbuffer::composite`]): a far side
 //! turned away lies inside its near side's outline (it hides only where it reaches
-//! beyond the front's coverage); anything else lies beside what is in front where its
-//! coverage fits in the open share (a floor meeting a wall in front of it), so that a
-//! texel cut by a silhouette keeps both surfaces' light. Multiplying coverages instead
-//! (independent layers) lost 10 % of the irradiance under a ceiling in a box of black
-//! walls and 8 % above a black block, all at its silhouettes.
+//! beyond the front's coverage); anything else takes what it covers of the open share
+//! first, beside what is in front (a floor meeting a wall in front of it, or the far
+//! half of a box top that the same-surface test below split from its near half), so
+//! that a texel cut by a silhouette keeps both surfaces' light. Multiplying coverages
+//! instead (independent layers) lost 10 % of the irradiance under a ceiling in a box of
+//! black walls, 8 % above a black block, and a quarter of a lit box top seen at a
+//! shallow angle, all in texels that two surfaces share.
 //!
 //! Splats belong to the nearest surface when their normals agree (cos > 0.5) and the
 //! splat lies on its plane within both splats' tolerances (a cluster's thickness), or
@@ -49,9 +51,9 @@
 //! edges; near disks are rasterised exactly, by ray–disk tests through four subsample
 //! directions per texel in their cone, antialiased by the hits' distance to the rim.
 //!
-//! Measured (Cornell box, 256², R = 16, σ = 0.1, against a 2048-spp path-traced
-//! reference whose own noise is 1.6 %): beauty 2.5 % mean relative error, indirect 3 %,
-//! indirect mean ratio 0.98.
+//! Measured (Cornell box front, 512², 4 spp, R = 16, σ = 0.1, per receiver, against a
+//! 4096-spp path-traced reference): beauty 1.82 % mean relative error, indirect 2.2 %,
+//! indirect mean ratio 0.966.
 
 use crate::Rgb;
 use crate::sampling::{orthonormal_basis, square_to_disk};
@@ -481,9 +483,11 @@ impl Microbuffer {
             let share = seen_share(1.0 - (open1 - seen2), cr);
             (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
         } else {
-            let (b, bc) = self.second_over_rest(t);
-            let share = seen_share(o1, bc);
-            (s1 + share * b, c1 + share * bc)
+            // Front to back, each layer takes what it covers of the open part first.
+            let seen2 = o2.min(1.0 - o1);
+            let frac2 = seen2 / o2;
+            let share = seen_share(o1 + seen2, cr);
+            (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
         }
     }
 

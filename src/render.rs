@@ -396,19 +396,75 @@ fn gather_receivers(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &Rende
 }
 
 /// The microbuffer of the receiver seen through the centre of pixel (x, y), for
-/// inspection; `None` when that ray hits nothing or there is no tree.
+/// inspection, with that receiver's ray-cast truth ([`true_microbuffer`]); `None` when
+/// that ray hits nothing or there is no tree.
 pub fn microbuffer_at(
     scene: &SceneRefs<'_>,
     camera: &Camera,
     params: &RenderParams,
     x: u32,
     y: u32,
-) -> Option<(Microbuffer, Layout)> {
+) -> Option<(Microbuffer, Layout, Vec<Rgb>)> {
     let tree = scene.tree?;
     let dir = camera.direction(x as f32 + 0.5, y as f32 + 0.5);
     let hit = scene.caster.surface_hit(camera.eye, dir)?;
     let layout = Layout::new(params.gather.resolution);
     let mut mb = Microbuffer::new(params.gather.resolution);
     gather::gather(tree, &layout, &mut mb, hit.position, hit.shading, &params.gather, &mut GatherStats::default());
-    Some((mb, layout))
+    let truth = true_microbuffer(scene, &mb, params, TRUTH_RAYS_PER_TEXEL);
+    Some((mb, layout, truth))
+}
+
+/// Rays per texel side of [`true_microbuffer`] (8×8 per texel).
+const TRUTH_RAYS_PER_TEXEL: u32 = 8;
+
+/// What `mb`'s receiver sees per texel, by ray casting instead of splatting: the mean,
+/// over k×k stratified directions in each texel, of the reflected direct radiance
+/// ρ/π·E at the first surface hit (what the surfels were baked with; emission and the
+/// backs of one-sided surfaces are black, as in the buffer). Indexed like the buffer,
+/// so that texel by texel it shows where gathering gains or loses light.
+pub fn true_microbuffer(scene: &SceneRefs<'_>, mb: &Microbuffer, params: &RenderParams, k: u32) -> Vec<Rgb> {
+    use crate::microbuffer::square_to_hemisphere;
+    let res = mb.res;
+    let origin = crate::raycast::offset_ray_origin(mb.origin(), mb.normal());
+    let mut scratch = Scratch::default();
+    let mut arrivals = Vec::new();
+    (0..res * res)
+        .map(|t| {
+            let mut rng = Pcg32::for_item(params.seed, &[t as u64]);
+            let (i, j) = ((t % res) as f32, (t / res) as f32);
+            let mut sum = Rgb::ZERO;
+            for a in 0..k {
+                for b in 0..k {
+                    let u = Vec2::new(
+                        (i + (a as f32 + rng.next_f32()) / k as f32) / res as f32,
+                        (j + (b as f32 + rng.next_f32()) / k as f32) / res as f32,
+                    );
+                    let dir = mb.to_world(square_to_hemisphere(u));
+                    let Some(hit) = scene.caster.surface_hit(origin, dir) else { continue };
+                    let material = &scene.materials[hit.material as usize];
+                    if !hit.front && !material.two_sided {
+                        continue;
+                    }
+                    let albedo = diffuse_albedo(&Shading::new(scene.materials, scene.textures), material, hit.uv);
+                    if albedo.max_element() <= 0.0 {
+                        continue;
+                    }
+                    let receiver = Receiver { position: hit.position, normal: hit.shading, geometric: hit.geometric };
+                    arrivals.clear();
+                    let e = direct_light::irradiance(
+                        scene.caster,
+                        scene.lights,
+                        &receiver,
+                        params.light,
+                        &mut rng,
+                        &mut scratch,
+                        &mut arrivals,
+                    );
+                    sum += albedo * e / PI;
+                }
+            }
+            sum / (k * k) as f32
+        })
+        .collect()
 }

@@ -49,8 +49,9 @@ fn mean(v: &[f32]) -> f64 {
 fn furnace_gives_le_times_one_plus_rho_plus_rho_squared() {
     let shots = "[[shot]]\nname = \"view\"\neye = [0.3, -0.2, 0.1]\ntarget = [-1, 0.4, -0.6]\nfov = 90\n\
                  width = 24\nheight = 24\nspp = 1\n";
-    // Measured: beauty within 0.13–0.43 %, indirect within 0.9–1.3 % (factorized and per
-    // receiver); the bounds are those, rounded up.
+    // Measured: beauty within 0.03–0.21 %, indirect within 0.18–0.63 % (factorized and
+    // per receiver; 0.13–0.43 % and 0.9–1.3 % before the microbuffer's layers); the
+    // bounds are the earlier figures, rounded up.
     for (rho, tolerance) in [(0.5f64, 0.005), (0.9, 0.006), (0.99, 0.007)] {
         let d = tempfile::tempdir().unwrap();
         inward_cube(d.path(), &format!("newmtl wall\nKd {rho} {rho} {rho}\nKe 1 1 1\n"));
@@ -127,7 +128,7 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// back-to-back sheets), with a lamp in the left room only. No path of light reaches the
 /// right room, so its render must be black but for leaks through the wall; the bound is
 /// a fraction of the lit room's brightness. Direct light is exact (0: shadow rays are
-/// watertight); gathered light leaks 0.42–0.51 % (measured; 0.88–0.96 % before the
+/// watertight); gathered light leaks 0.38–0.45 % (measured; 0.88–0.96 % before the
 /// microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the near
 /// sheet's splats leave at grazing angles). The issue asks for no leak: this bound is a
 /// guard against it growing, not the goal.

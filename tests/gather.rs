@@ -128,6 +128,14 @@ fn writes_the_microbuffer_a_pixel_sees() {
     let cover = mb.channel("coverage.Y").unwrap();
     assert!(cover.iter().sum::<f32>() > 0.5 * cover.len() as f32);
     assert!(d.path().join("out/small.mb-20-16.png").exists());
+    // Beside it, the same receiver's view by ray casting: what the gathered buffer
+    // should hold, close to it texel by texel in the sum.
+    let truth = image_io::read_exr(&d.path().join("out/small.mb-20-16.truth.exr")).unwrap();
+    let (g, t, diff) = (mb.channel("G").unwrap(), truth.channel("G").unwrap(), truth.channel("diff.G").unwrap());
+    let (sum_g, sum_t) = (g.iter().sum::<f32>(), t.iter().sum::<f32>());
+    assert!(sum_t > 0.0 && (sum_g / sum_t - 1.0).abs() < 0.25, "gathered {sum_g} against ray-cast {sum_t}");
+    assert!(g.iter().zip(t).zip(diff).all(|((a, b), d)| (a - b - d).abs() < 1e-5), "diff.G is gathered − ray-cast");
+    assert!(d.path().join("out/small.mb-20-16.truth.png").exists());
     assert!(!d.path().join("out/side.exr").exists(), "--shot renders only that shot");
     let r =
         run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "small", "--microbuffer", "40,3"], d.path());

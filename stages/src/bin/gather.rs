@@ -66,7 +66,9 @@ struct Args {
     /// Direct light only (no tree needed).
     #[arg(long)]
     no_indirect: bool,
-    /// Also write the microbuffer of pixel X,Y's receiver as SHOT.mb-X-Y.exr/.png.
+    /// Also write the microbuffer of pixel X,Y's receiver as SHOT.mb-X-Y.exr/.png, and
+    /// beside it what that receiver sees by ray casting (SHOT.mb-X-Y.truth.exr/.png, with
+    /// the difference as diff.RGB), and print both irradiances.
     #[arg(long, value_name = "X,Y")]
     microbuffer: Option<String>,
     /// Compare the beauty layer with this EXR and record the error beside the run time.
@@ -147,7 +149,7 @@ fn body(args: Args) -> anyhow::Result<()> {
             args.exposure,
         )?;
         if let Some((x, y)) = microbuffer {
-            write_microbuffer(&refs, &camera, &params, x, y, &out, &shot.name)?;
+            write_microbuffer(&refs, &camera, &params, x, y, &out, &shot.name, &ui)?;
         }
         let write_s = write.elapsed().as_secs_f64();
 
@@ -303,6 +305,7 @@ fn layers(f: &Frame) -> ChannelImage {
     ChannelImage { width: f.width as usize, height: f.height as usize, channels }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn write_microbuffer(
     refs: &SceneRefs<'_>,
     camera: &Camera,
@@ -311,11 +314,12 @@ fn write_microbuffer(
     y: u32,
     out: &Path,
     shot: &str,
+    ui: &Ui,
 ) -> anyhow::Result<()> {
     if x >= camera.width || y >= camera.height {
         bail!("--microbuffer {x},{y} is outside the {}x{} image of shot {shot}", camera.width, camera.height);
     }
-    let Some((mb, _)) = render::microbuffer_at(refs, camera, params, x, y) else {
+    let Some((mb, layout, truth)) = render::microbuffer_at(refs, camera, params, x, y) else {
         bail!("--microbuffer {x},{y}: that pixel of shot {shot} sees no surface (or there is no tree)");
     };
     let res = mb.res;
@@ -339,5 +343,35 @@ fn write_microbuffer(
     let stem = format!("{shot}.mb-{x}-{y}");
     image_io::write_exr(&out.join(format!("{stem}.exr")), &img)?;
     image_io::write_png(&out.join(format!("{stem}.png")), res, res, &rad, 1.0)?;
+    // The same receiver's view by ray casting, and the difference, texel by texel.
+    let seen: Vec<glam::Vec3> = (0..res * res).map(|i| truth[texel(i)]).collect();
+    let diff: Vec<glam::Vec3> = rad.iter().zip(&seen).map(|(a, b)| *a - *b).collect();
+    let truth_img = ChannelImage {
+        width: res,
+        height: res,
+        channels: vec![
+            ("R".into(), seen.iter().map(|c| c.x).collect()),
+            ("G".into(), seen.iter().map(|c| c.y).collect()),
+            ("B".into(), seen.iter().map(|c| c.z).collect()),
+            ("diff.R".into(), diff.iter().map(|c| c.x).collect()),
+            ("diff.G".into(), diff.iter().map(|c| c.y).collect()),
+            ("diff.B".into(), diff.iter().map(|c| c.z).collect()),
+        ],
+    };
+    image_io::write_exr(&out.join(format!("{stem}.truth.exr")), &truth_img)?;
+    image_io::write_png(&out.join(format!("{stem}.truth.png")), res, res, &seen, 1.0)?;
+    let irradiance =
+        |l: &dyn Fn(usize) -> glam::Vec3| (0..res * res).map(|t| l(t) * layout.cos_weight[t]).sum::<glam::Vec3>();
+    let (got, want) = (irradiance(&|t| mb.texel_energy(t)), irradiance(&|t| truth[t]));
+    ui.summary(format!(
+        "microbuffer {x},{y}: gathered irradiance {:.4} {:.4} {:.4}, ray-cast {:.4} {:.4} {:.4} (ratio {:.4}) -> {stem}.exr, {stem}.truth.exr",
+        got.x,
+        got.y,
+        got.z,
+        want.x,
+        want.y,
+        want.z,
+        got.element_sum() / want.element_sum().max(f32::MIN_POSITIVE)
+    ));
     Ok(())
 }
