@@ -191,28 +191,48 @@ impl Layout {
     }
 }
 
+/// One texel's layers: the nearest surface (depth, radiance sum S₁ with exact coverage
+/// c₁, enlarged coverage o₁), the second-nearest (the same, 0 coverage: none yet), and
+/// the rest (energy E_b and coverage c_b). A splat reads and writes one cache line.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
+pub struct Texel {
+    pub depth: f32,
+    pub coverage: f32,
+    pub occlusion: f32,
+    pub radiance: Rgb,
+    pub depth2: f32,
+    pub coverage2: f32,
+    pub occlusion2: f32,
+    pub radiance2: Rgb,
+    pub behind: Rgb,
+    pub behind_cover: f32,
+}
+
+const _: () = assert!(std::mem::size_of::<Texel>() == 64);
+
+impl Texel {
+    /// Nothing splatted: both layers at infinity, no light.
+    pub const EMPTY: Texel = Texel {
+        depth: f32::INFINITY,
+        coverage: 0.0,
+        occlusion: 0.0,
+        radiance: Rgb::ZERO,
+        depth2: f32::INFINITY,
+        coverage2: 0.0,
+        occlusion2: 0.0,
+        radiance2: Rgb::ZERO,
+        behind: Rgb::ZERO,
+        behind_cover: 0.0,
+    };
+}
+
 /// One receiver's buffer.
 #[derive(Clone, Debug)]
 pub struct Microbuffer {
     pub res: usize,
-    /// Depth of each texel's nearest surface.
-    pub depth: Vec<f32>,
-    /// That surface's radiance summed with the splats' exact coverages (S).
-    pub radiance: Vec<Rgb>,
-    /// The sum of those exact coverages (c; over 1 where splats overlap).
-    pub coverage: Vec<f32>,
-    /// The sum of the enlarged coverages (o), capped at 1 when used.
-    pub occlusion: Vec<f32>,
-    /// The second-nearest surface, held like the nearest: depth, radiance sum S₂, exact
-    /// coverage c₂ and enlarged coverage o₂ (0: none yet).
-    pub depth2: Vec<f32>,
-    pub radiance2: Vec<Rgb>,
-    pub coverage2: Vec<f32>,
-    pub occlusion2: Vec<f32>,
-    /// Light from the surfaces beyond the second that it left open, as energy (E_b).
-    pub behind: Vec<Rgb>,
-    /// The coverage of those farther surfaces, summed like their light (for occlusion).
-    pub behind_cover: Vec<f32>,
+    /// Per texel, its layers ([`Texel`]), one cache line each.
+    pub texels: Vec<Texel>,
     /// The nearest surface of each texel (its first splat's).
     front: Vec<SplatSurface>,
     /// The second-nearest surface of each texel.
@@ -314,16 +334,7 @@ impl Microbuffer {
         let n = res * res;
         Microbuffer {
             res,
-            depth: vec![f32::INFINITY; n],
-            radiance: vec![Rgb::ZERO; n],
-            coverage: vec![0.0; n],
-            occlusion: vec![0.0; n],
-            depth2: vec![f32::INFINITY; n],
-            radiance2: vec![Rgb::ZERO; n],
-            coverage2: vec![0.0; n],
-            occlusion2: vec![0.0; n],
-            behind: vec![Rgb::ZERO; n],
-            behind_cover: vec![0.0; n],
+            texels: vec![Texel::EMPTY; n],
             front: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
             front2: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
             frame: [Vec3::X, Vec3::Y, Vec3::Z],
@@ -335,16 +346,7 @@ impl Microbuffer {
 
     /// Clears the buffer for a receiver at `origin` with unit normal `normal`.
     pub fn reset(&mut self, origin: Vec3, normal: Vec3) {
-        self.depth.fill(f32::INFINITY);
-        self.radiance.fill(Rgb::ZERO);
-        self.coverage.fill(0.0);
-        self.occlusion.fill(0.0);
-        self.depth2.fill(f32::INFINITY);
-        self.radiance2.fill(Rgb::ZERO);
-        self.coverage2.fill(0.0);
-        self.occlusion2.fill(0.0);
-        self.behind.fill(Rgb::ZERO);
-        self.behind_cover.fill(0.0);
+        self.texels.fill(Texel::EMPTY);
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
         self.origin = origin;
@@ -390,30 +392,19 @@ impl Microbuffer {
         for (t, (&src, world)) in map.source.iter().zip(&map.world).enumerate() {
             let (k, s) = (src as usize / n, src as usize % n);
             let half = &shared.halves[k];
-            self.occlusion[t] = half.occlusion[s];
-            self.behind_cover[t] = half.behind_cover[s];
-            self.radiance[t] = half.radiance[s];
-            self.coverage[t] = half.coverage[s];
-            self.behind[t] = half.behind[s];
-            self.occlusion2[t] = half.occlusion2[s];
-            self.radiance2[t] = half.radiance2[s];
-            self.coverage2[t] = half.coverage2[s];
+            let mut texel = half.texels[s];
             let shift = offset.dot(*world);
-            if half.occlusion[s] == 0.0 {
-                self.depth[t] = f32::INFINITY;
-                self.depth2[t] = f32::INFINITY;
-                continue;
+            texel.depth -= shift;
+            texel.depth2 -= shift;
+            self.texels[t] = texel;
+            if texel.occlusion > 0.0 {
+                let f = &half.front[s];
+                self.front[t] = SplatSurface { point: f.point - offset, ..*f };
             }
-            let f = &half.front[s];
-            self.depth[t] = half.depth[s] - shift;
-            self.front[t] = SplatSurface { point: f.point - offset, ..*f };
-            if half.occlusion2[s] == 0.0 {
-                self.depth2[t] = f32::INFINITY;
-                continue;
+            if texel.occlusion2 > 0.0 {
+                let f = &half.front2[s];
+                self.front2[t] = SplatSurface { point: f.point - offset, ..*f };
             }
-            let f = &half.front2[s];
-            self.depth2[t] = half.depth2[s] - shift;
-            self.front2[t] = SplatSurface { point: f.point - offset, ..*f };
         }
     }
 
@@ -465,14 +456,14 @@ impl Microbuffer {
     ///   with what is in front, as where a floor meets the wall in front of it.
     #[inline]
     fn composite(&self, t: usize) -> (Rgb, f32) {
-        let (s1, c1) = (self.radiance[t], self.coverage[t]);
-        let o1 = self.occlusion[t].min(1.0);
-        let (er, cr) = (self.behind[t], self.behind_cover[t]);
-        if self.occlusion2[t] == 0.0 {
+        let (s1, c1) = (self.texels[t].radiance, self.texels[t].coverage);
+        let o1 = self.texels[t].occlusion.min(1.0);
+        let (er, cr) = (self.texels[t].behind, self.texels[t].behind_cover);
+        if self.texels[t].occlusion2 == 0.0 {
             let share = seen_share(o1, cr);
             return (s1 + share * er, c1 + share * cr);
         }
-        let (s2, c2, o2) = (self.radiance2[t], self.coverage2[t], self.occlusion2[t].min(1.0));
+        let (s2, c2, o2) = (self.texels[t].radiance2, self.texels[t].coverage2, self.texels[t].occlusion2.min(1.0));
         // Turned away and black: what a one-sided surface shows from behind (a cluster
         // whose axis is turned away but that shines is partly facing: not a far side).
         let f2 = &self.front2[t];
@@ -495,8 +486,11 @@ impl Microbuffer {
     /// into the rest when a nearer surface arrives).
     #[inline]
     fn second_over_rest(&self, t: usize) -> (Rgb, f32) {
-        let share = seen_share(self.occlusion2[t], self.behind_cover[t]);
-        (self.radiance2[t] + share * self.behind[t], self.coverage2[t] + share * self.behind_cover[t])
+        let share = seen_share(self.texels[t].occlusion2, self.texels[t].behind_cover);
+        (
+            self.texels[t].radiance2 + share * self.texels[t].behind,
+            self.texels[t].coverage2 + share * self.texels[t].behind_cover,
+        )
     }
 
     /// Adds a splat covering texel `t` by `a` (exact footprint) and `o` (enlarged one), at
@@ -506,72 +500,72 @@ impl Microbuffer {
         if o <= 0.0 {
             return;
         }
-        if self.occlusion[t] == 0.0 {
-            self.depth[t] = z;
-            self.radiance[t] = a * l;
-            self.coverage[t] = a;
-            self.occlusion[t] = o;
+        if self.texels[t].occlusion == 0.0 {
+            self.texels[t].depth = z;
+            self.texels[t].radiance = a * l;
+            self.texels[t].coverage = a;
+            self.texels[t].occlusion = o;
             self.front[t] = *surface;
             return;
         }
         if same_surface(&self.front[t], surface) {
-            self.radiance[t] += a * l;
-            self.coverage[t] += a;
-            self.occlusion[t] += o;
-            self.depth[t] = self.depth[t].min(z);
+            self.texels[t].radiance += a * l;
+            self.texels[t].coverage += a;
+            self.texels[t].occlusion += o;
+            self.texels[t].depth = self.texels[t].depth.min(z);
             return;
         }
-        if z < self.depth[t] {
+        if z < self.texels[t].depth {
             // A nearer surface: the old nearest becomes the second, and the old second,
             // with what it left open, joins the rest behind.
             self.demote_second(t);
-            self.depth2[t] = self.depth[t];
-            self.radiance2[t] = self.radiance[t];
-            self.coverage2[t] = self.coverage[t];
-            self.occlusion2[t] = self.occlusion[t];
+            self.texels[t].depth2 = self.texels[t].depth;
+            self.texels[t].radiance2 = self.texels[t].radiance;
+            self.texels[t].coverage2 = self.texels[t].coverage;
+            self.texels[t].occlusion2 = self.texels[t].occlusion;
             self.front2[t] = self.front[t];
-            self.depth[t] = z;
-            self.radiance[t] = a * l;
-            self.coverage[t] = a;
-            self.occlusion[t] = o;
+            self.texels[t].depth = z;
+            self.texels[t].radiance = a * l;
+            self.texels[t].coverage = a;
+            self.texels[t].occlusion = o;
             self.front[t] = *surface;
             return;
         }
         // Behind the nearest surface: the second layer, depth-tested the same way, so
         // that a closed object's far side (black when turned away) hides what lies
         // beyond its near side's gaps.
-        if self.occlusion2[t] == 0.0 {
+        if self.texels[t].occlusion2 == 0.0 {
             self.set_second(t, a, o, l, z, surface);
         } else if same_surface(&self.front2[t], surface) {
-            self.radiance2[t] += a * l;
-            self.coverage2[t] += a;
-            self.occlusion2[t] += o;
-            self.depth2[t] = self.depth2[t].min(z);
-        } else if z < self.depth2[t] {
+            self.texels[t].radiance2 += a * l;
+            self.texels[t].coverage2 += a;
+            self.texels[t].occlusion2 += o;
+            self.texels[t].depth2 = self.texels[t].depth2.min(z);
+        } else if z < self.texels[t].depth2 {
             self.demote_second(t);
             self.set_second(t, a, o, l, z, surface);
         } else {
             // Beyond both: seen through what they leave open, in the end. Exact
             // coverages, so that a surface behind adds up to its energy.
-            self.behind[t] += a * l;
-            self.behind_cover[t] += a;
+            self.texels[t].behind += a * l;
+            self.texels[t].behind_cover += a;
         }
     }
 
     /// Folds the second surface, with what it leaves open of the rest, into the rest.
     #[inline]
     fn demote_second(&mut self, t: usize) {
-        if self.occlusion2[t] > 0.0 {
-            (self.behind[t], self.behind_cover[t]) = self.second_over_rest(t);
+        if self.texels[t].occlusion2 > 0.0 {
+            (self.texels[t].behind, self.texels[t].behind_cover) = self.second_over_rest(t);
         }
     }
 
     #[inline]
     fn set_second(&mut self, t: usize, a: f32, o: f32, l: Rgb, z: f32, surface: &SplatSurface) {
-        self.depth2[t] = z;
-        self.radiance2[t] = a * l;
-        self.coverage2[t] = a;
-        self.occlusion2[t] = o;
+        self.texels[t].depth2 = z;
+        self.texels[t].radiance2 = a * l;
+        self.texels[t].coverage2 = a;
+        self.texels[t].occlusion2 = o;
         self.front2[t] = *surface;
     }
 
@@ -685,10 +679,11 @@ impl Microbuffer {
     pub fn integrate(&self, layout: &Layout) -> Integral {
         let mut e = Rgb::ZERO;
         let mut covered = 0.0f32;
-        for t in 0..self.radiance.len() {
+        for t in 0..self.texels.len() {
             let w = layout.cos_weight[t];
-            e += self.texel_energy(t) * w;
-            covered += self.texel_cover(t) * w;
+            let (energy, cover) = self.composite(t);
+            e += energy * w;
+            covered += cover * w;
         }
         Integral { irradiance: e, ambient: (1.0 - covered / PI).clamp(0.0, 1.0) }
     }
@@ -773,10 +768,10 @@ mod tests {
         // Something different in every shared texel, so any wrong mapping shows.
         for (k, half) in shared.halves.iter_mut().enumerate() {
             for t in 0..64 {
-                half.occlusion[t] = 1.0;
-                half.coverage[t] = 1.0;
-                half.radiance[t] = Rgb::new(t as f32, k as f32, 1.0);
-                half.depth[t] = 2.0 + t as f32;
+                half.texels[t].occlusion = 1.0;
+                half.texels[t].coverage = 1.0;
+                half.texels[t].radiance = Rgb::new(t as f32, k as f32, 1.0);
+                half.texels[t].depth = 2.0 + t as f32;
             }
         }
         let normals =
@@ -786,8 +781,16 @@ mod tests {
             let mut fresh = Microbuffer::new(8);
             fresh.import(&l, &shared, origin, *n);
             reused.import(&l, &shared, origin, *n);
-            assert_eq!(fresh.radiance, reused.radiance, "normal {n}");
-            assert_eq!(fresh.depth, reused.depth, "normal {n}");
+            assert_eq!(
+                fresh.texels.iter().map(|x| x.radiance).collect::<Vec<_>>(),
+                reused.texels.iter().map(|x| x.radiance).collect::<Vec<_>>(),
+                "normal {n}"
+            );
+            assert_eq!(
+                fresh.texels.iter().map(|x| x.depth).collect::<Vec<_>>(),
+                reused.texels.iter().map(|x| x.depth).collect::<Vec<_>>(),
+                "normal {n}"
+            );
         }
     }
 
@@ -847,27 +850,28 @@ mod tests {
         let omega = 0.3 * l.texel_solid_angle;
         let on = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01 };
         mb.splat_square(&l, dir, 1.0, omega, Rgb::ONE, &on(1.0));
-        let cov: f32 = mb.coverage.iter().sum();
+        let cov: f32 = mb.texels.iter().map(|x| x.coverage).sum();
         assert!((cov - 0.3).abs() < 1e-5, "{cov}");
-        let occ: f32 = mb.occlusion.iter().sum();
+        let occ: f32 = mb.texels.iter().map(|x| x.occlusion).sum();
         assert!((occ - 0.3).abs() < 1e-5, "{occ}");
         // A 3×3-texel splat occludes over its part beyond one texel enlarged: 2 + 2·1.5 = 4 wide.
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 1.0, 9.0 * l.texel_solid_angle, Rgb::ONE, &on(1.0));
-        let (cov, occ): (f32, f32) = (mb.coverage.iter().sum(), mb.occlusion.iter().sum());
+        let (cov, occ): (f32, f32) =
+            (mb.texels.iter().map(|x| x.coverage).sum(), mb.texels.iter().map(|x| x.occlusion).sum());
         let wide = 1.0 + SQUARE_INFLATION * 2.0;
         assert!((cov - 9.0).abs() < 1e-4 && (occ - wide * wide).abs() < 1e-4, "{cov} {occ}");
         // A big near square hides a far one behind it; the far one fills no texel.
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 5.0, 9.0 * l.texel_solid_angle, Rgb::new(0.0, 1.0, 0.0), &on(5.0));
         mb.splat_square(&l, dir, 1.0, 25.0 * l.texel_solid_angle, Rgb::new(1.0, 0.0, 0.0), &on(1.0));
-        let green: f32 = mb.radiance.iter().map(|r| r.y).sum();
-        let red: f32 = mb.radiance.iter().map(|r| r.x).sum();
+        let green: f32 = mb.texels.iter().map(|x| x.radiance.y).sum();
+        let red: f32 = mb.texels.iter().map(|x| x.radiance.x).sum();
         assert!(green < 1e-5 && (red - 25.0).abs() < 0.5, "green {green} red {red}");
         // Same-depth splats add their energy: two halves of a texel make one.
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 1.0, 0.5 * l.texel_solid_angle, Rgb::ONE, &on(1.0));
         mb.splat_square(&l, dir, 1.0, 0.5 * l.texel_solid_angle, Rgb::ONE, &on(1.0));
-        assert!((mb.coverage.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        assert!((mb.texels.iter().map(|x| x.coverage).sum::<f32>() - 1.0).abs() < 1e-5);
     }
 }

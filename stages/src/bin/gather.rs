@@ -337,7 +337,13 @@ fn write_microbuffer(
             ("G".into(), rad.iter().map(|c| c.y).collect()),
             ("B".into(), rad.iter().map(|c| c.z).collect()),
             ("coverage.Y".into(), cover),
-            ("depth.Z".into(), flip(&mb.depth).iter().map(|d| if d.is_finite() { *d } else { 0.0 }).collect()),
+            (
+                "depth.Z".into(),
+                flip(&mb.texels.iter().map(|x| x.depth).collect::<Vec<_>>())
+                    .iter()
+                    .map(|d| if d.is_finite() { *d } else { 0.0 })
+                    .collect(),
+            ),
         ],
     };
     let stem = format!("{shot}.mb-{x}-{y}");
