@@ -259,3 +259,57 @@ fn grazing_light_and_grazing_view_keep_lamberts_cosine() {
     eprintln!("grazing: {} floor pixels, direct {want:.6} wanted, worst {:.4} %", floor.len(), 100.0 * worst);
     assert!(worst < 5e-3, "a floor pixel's direct light is {:.3} % off ρ/π·E·cosθ", 100.0 * worst);
 }
+
+/// A lamp 10⁶ times brighter than the rest: a closed room lit by a dim ceiling lamp
+/// (Ke 1) and a small bright one low on a wall (Ke 10⁶). Light is linear, so
+/// - every layer with both lamps is 10⁶ times the one with all emission scaled by 10⁻⁶
+///   (the same samples, so only f32 rounding differs: measured within 1.3e-6; bound 1e-4),
+///   and every pixel is finite at either scale;
+/// - the mean of each layer with both lamps is the sum of the means with each alone
+///   (measured within 1e-7 of the sum; bound 1e-3: each lamp's shadow rays are its own,
+///   but light samples shared between lamps would shift their noise).
+#[test]
+fn a_lamp_a_million_times_brighter_keeps_light_linear() {
+    let room = |dim: &str, bright: &str| {
+        format!(
+            "newmtl wall\nKd 0.6 0.6 0.6\nnewmtl dim\nKd 0 0 0\nKe {dim} {dim} {dim}\n\
+             newmtl bright\nKd 0 0 0\nKe {bright} {bright} {bright}\n"
+        )
+    };
+    let obj = "mtllib room.mtl\n\
+        v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
+        v -0.3 0.99 -0.3\nv 0.3 0.99 -0.3\nv 0.3 0.99 0.3\nv -0.3 0.99 0.3\n\
+        v 0.99 -0.9 -0.1\nv 0.99 -0.9 0.1\nv 0.99 -0.7 0.1\nv 0.99 -0.7 -0.1\n\
+        usemtl wall\n\
+        f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 4 3 7 8\nf 1 4 8 5\nf 2 6 7 3\n\
+        usemtl dim\nf 9 10 11 12\n\
+        usemtl bright\nf 13 14 15 16\n";
+    let shots = "[[shot]]\nname = \"view\"\neye = [-0.8, 0.2, 0.9]\ntarget = [0.5, -0.6, -0.5]\nfov = 75\n\
+                 width = 32\nheight = 32\nspp = 2\n";
+    let render = |dim: &str, bright: &str| {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "room.mtl", &room(dim, bright));
+        write(d.path(), "room.obj", obj);
+        write(d.path(), "scene.toml", "[[geometry]]\nobj = \"room.obj\"\n[bake]\nsurfel_count = 20000\n");
+        bake_and_gather(d.path(), shots, &[])
+    };
+    let both = render("1", "1e6");
+    let scaled = render("1e-6", "1");
+    let (dim, bright) = (render("1", "0"), render("0", "1e6"));
+    for layer in ["beauty", "direct", "indirect"] {
+        let name = format!("{layer}.G");
+        let (b, s) = (both.channel(&name).unwrap(), scaled.channel(&name).unwrap());
+        let worst = b
+            .iter()
+            .zip(s)
+            .map(|(&x, &y)| (f64::from(x) - 1e6 * f64::from(y)).abs() / (f64::from(x).abs() + 1e-30))
+            .fold(0.0, f64::max);
+        let (m_both, m_dim, m_bright) =
+            (mean(b), mean(dim.channel(&name).unwrap()), mean(bright.channel(&name).unwrap()));
+        let sum_error = (m_both - (m_dim + m_bright)).abs() / m_both;
+        eprintln!("1e6 lamp {name}: scale error {worst:.2e}, superposition error {sum_error:.2e} (mean {m_both:.4e})");
+        assert!(m_both > 1.0, "{name}: the bright lamp lights the room: {m_both}");
+        assert!(worst < 1e-4, "{name}: ×10⁶ emission is not ×10⁶ light: {worst:.2e}");
+        assert!(sum_error < 1e-3, "{name}: {m_both} against {m_dim} + {m_bright}");
+    }
+}
