@@ -5,6 +5,10 @@
 //!    random offset u), so the count is exact and each triangle gets the floor or ceiling
 //!    of its share. Within a triangle they are R2 points (randomly shifted) mapped by the
 //!    low-distortion square→triangle map ([`crate::sampling`]), i.e. stratified.
+//!    Where faces coincide (one face given twice, triangulated differently: same plane,
+//!    same facing, overlapping; [`triangle::coincident_pairs`]), the later face's
+//!    candidates inside the earlier one are dropped and the overlap's area is counted
+//!    once, so such a region is sampled and weighted like any other.
 //! 2. Weighted sample elimination ([`crate::sample_elimination`]) thins M = k·N
 //!    candidates (k = `candidate_ratio`) to N with Poisson-disk spacing.
 //! 3. Each survivor becomes a surfel of area A/N (equal-area disks whose areas sum to the
@@ -115,8 +119,11 @@ pub struct SurfelizeStats {
     pub candidates: u64,
     pub tiles: u64,
     pub surfels: u64,
-    /// Total surface area A.
+    /// Total surface area A, coincident faces counted once.
     pub total_area: f64,
+    /// Area that coincident faces (one face given twice, triangulated differently)
+    /// counted twice, left out of A ([`triangle::coincident_overlap`]).
+    pub coincident_area: f64,
     /// Radius of every surfel, √(A / πN).
     pub surfel_radius: f32,
     /// Poisson-disk spacing radius of the target density.
@@ -171,7 +178,13 @@ pub fn surfelize(
     if !(total_area > 0.0 && total_area.is_finite()) {
         return Err(SurfelizeError::NoArea);
     }
-    let mut target = surfel_count(params.density, total_area)?;
+    // A face given twice gets candidates twice, which elimination thins to the density
+    // everywhere else; but the disks' area A/N must not count it twice (22 % too much
+    // indirect light in a room whose floor was given twice).
+    let coincident = triangle::coincident_pairs(tris.positions);
+    let coincident_area = coincident.iter().map(|p| p.2).sum::<f64>().min(0.5 * total_area);
+    let surface_area = total_area - coincident_area;
+    let mut target = surfel_count(params.density, surface_area)?;
     let candidates_wanted = ((target as f64) * f64::from(params.candidate_ratio)).ceil() as u64;
 
     // 1. Candidates: counts by systematic sampling of the running area sum.
@@ -213,9 +226,22 @@ pub fn surfelize(
         }
         progress.advance((((k + 1) * block).min(tris.len()) - k * block) as u64);
     });
+    // Where a later face covers an earlier one, its candidates there give way, so that
+    // the region is sampled once, like any other.
+    if !coincident.is_empty() {
+        let mut earlier: std::collections::HashMap<u32, Vec<u32>> = std::collections::HashMap::new();
+        for &(later, first, _) in &coincident {
+            earlier.entry(later).or_default().push(first);
+        }
+        candidates.retain(|c| {
+            earlier.get(&c.triangle).is_none_or(|firsts| {
+                !firsts.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], c.position))
+            })
+        });
+    }
     // Cut-out masks: candidates on removed parts go, and the surface they stood for with
     // them, so the target count and the disk area follow the area that remains.
-    let mut total_area = total_area;
+    let mut total_area = surface_area;
     if shading.has_cutouts() {
         let all = candidates.len();
         candidates.retain(|c| {
@@ -303,6 +329,7 @@ pub fn surfelize(
         tiles,
         surfels: out.len() as u64,
         total_area,
+        coincident_area,
         surfel_radius: radius,
         r_max,
     };

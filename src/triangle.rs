@@ -80,8 +80,165 @@ pub fn interpolate2(v: &[Vec2; 3], b: Vec2) -> Vec2 {
     b.x * v[0] + b.y * v[1] + (1.0 - b.x - b.y) * v[2]
 }
 
+/// Area counted twice by coincident faces: the total over pairs of triangles that lie
+/// in one plane, face the same way and overlap, of their overlap's area (a face given
+/// twice with different triangulations, which [`duplicates`] cannot see). Faces that
+/// face opposite ways are two surfaces (a zero-thickness wall) and are not counted.
+/// Planes match to 1e-4 in the normal and 1e-6 of the scene's extent in offset.
+/// Triangles of one plane are swept along an axis, so that only pairs whose bounds
+/// overlap are clipped against each other (Sutherland–Hodgman, exact for convex
+/// polygons); with three or more layers the pairs overcount.
+pub fn coincident_overlap(positions: &[[Vec3; 3]]) -> f64 {
+    coincident_pairs(positions).iter().map(|p| p.2).sum()
+}
+
+/// The pairs of [`coincident_overlap`]: (later triangle, earlier triangle, overlap area),
+/// sorted, so that the later face of each pair can give way to the earlier one.
+pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
+    use std::collections::HashMap;
+    let extent = positions
+        .iter()
+        .flatten()
+        .filter(|p| p.is_finite())
+        .fold(0.0f64, |m, p| m.max(f64::from(p.abs().max_element())))
+        .max(f64::MIN_POSITIVE);
+    let mut planes: HashMap<[i64; 4], Vec<usize>> = HashMap::new();
+    for (t, v) in positions.iter().enumerate() {
+        if is_degenerate(v) {
+            continue;
+        }
+        let d = |k: usize| v[k].as_dvec3();
+        let n = (d(1) - d(0)).cross(d(2) - d(0)).normalize();
+        let offset = n.dot(d(0)) / extent;
+        let key = [
+            (n.x * 1e4).round() as i64,
+            (n.y * 1e4).round() as i64,
+            (n.z * 1e4).round() as i64,
+            (offset * 1e6).round() as i64,
+        ];
+        planes.entry(key).or_default().push(t);
+    }
+    let mut pairs = Vec::new();
+    for (key, tris) in planes.iter().filter(|(_, t)| t.len() > 1) {
+        // Project onto the plane of the two axes the normal leans on least.
+        let n = glam::DVec3::new(key[0] as f64, key[1] as f64, key[2] as f64);
+        let drop = if n.x.abs() >= n.y.abs() && n.x.abs() >= n.z.abs() {
+            0
+        } else if n.y.abs() >= n.z.abs() {
+            1
+        } else {
+            2
+        };
+        let (a, b) = ((drop + 1) % 3, (drop + 2) % 3);
+        let scale = n.length() / n[drop].abs();
+        let flat: Vec<[[f64; 2]; 3]> =
+            tris.iter().map(|&t| positions[t].map(|p| [f64::from(p[a]), f64::from(p[b])])).collect();
+        let bounds = |q: &[[f64; 2]; 3], k: usize| {
+            (
+                q.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min),
+                q.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
+        let mut order: Vec<usize> = (0..flat.len()).collect();
+        order.sort_by(|&i, &j| bounds(&flat[i], 0).0.total_cmp(&bounds(&flat[j], 0).0));
+        for (k, &i) in order.iter().enumerate() {
+            let (xi, yi) = (bounds(&flat[i], 0), bounds(&flat[i], 1));
+            for &j in &order[k + 1..] {
+                let (xj, yj) = (bounds(&flat[j], 0), bounds(&flat[j], 1));
+                if xj.0 >= xi.1 {
+                    break;
+                }
+                if yj.0 >= yi.1 || yi.0 >= yj.1 {
+                    continue;
+                }
+                let shared = convex_overlap_area(&flat[i], &flat[j]);
+                // Neighbours sharing an edge meet in a line: rounding, not area.
+                if shared > 1e-9 * polygon_area(&flat[i]).abs().max(polygon_area(&flat[j]).abs()) {
+                    let (ti, tj) = (tris[i] as u32, tris[j] as u32);
+                    pairs.push((ti.max(tj), ti.min(tj), shared * scale));
+                }
+            }
+        }
+    }
+    pairs.sort_by_key(|p| (p.0, p.1));
+    pairs
+}
+
+/// Whether `p`, a point in the plane of triangle `v`, lies inside it (edges included).
+pub fn contains_coplanar(v: &[Vec3; 3], p: Vec3) -> bool {
+    let n = (v[1] - v[0]).cross(v[2] - v[0]);
+    (0..3).all(|k| (v[(k + 1) % 3] - v[k]).cross(p - v[k]).dot(n) >= 0.0)
+}
+
+fn polygon_area(p: &[[f64; 2]]) -> f64 {
+    (0..p.len())
+        .map(|i| {
+            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum::<f64>()
+        / 2.0
+}
+
+/// Area of the intersection of two triangles in the plane (either winding).
+fn convex_overlap_area(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> f64 {
+    let ccw = |q: &[[f64; 2]; 3]| if polygon_area(q) < 0.0 { [q[0], q[2], q[1]] } else { *q };
+    let (t, u) = (ccw(t), ccw(u));
+    let mut poly: Vec<[f64; 2]> = t.to_vec();
+    for e in 0..3 {
+        let (a, b) = (u[e], u[(e + 1) % 3]);
+        let side = |p: [f64; 2]| (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]);
+        let mut next = Vec::with_capacity(poly.len() + 3);
+        for i in 0..poly.len() {
+            let (p, q) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (sp, sq) = (side(p), side(q));
+            if sp >= 0.0 {
+                next.push(p);
+            }
+            if (sp >= 0.0) != (sq >= 0.0) {
+                let w = sp / (sp - sq);
+                next.push([p[0] + w * (q[0] - p[0]), p[1] + w * (q[1] - p[1])]);
+            }
+        }
+        poly = next;
+        if poly.len() < 3 {
+            return 0.0;
+        }
+    }
+    polygon_area(&poly).abs()
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn coincident_faces_count_their_overlap_once() {
+        let v = |x: f32, z: f32| Vec3::new(x, -1.0, z);
+        // A 2×2 floor as two triangles, and again as four fanned from its centre.
+        let quad = [[v(-1.0, -1.0), v(-1.0, 1.0), v(1.0, 1.0)], [v(-1.0, -1.0), v(1.0, 1.0), v(1.0, -1.0)]];
+        let c = v(0.0, 0.0);
+        let fan = [
+            [c, v(-1.0, -1.0), v(-1.0, 1.0)],
+            [c, v(-1.0, 1.0), v(1.0, 1.0)],
+            [c, v(1.0, 1.0), v(1.0, -1.0)],
+            [c, v(1.0, -1.0), v(-1.0, -1.0)],
+        ];
+        let both: Vec<[Vec3; 3]> = quad.iter().chain(&fan).copied().collect();
+        assert!(coincident_overlap(&quad).abs() < 1e-9, "a mesh's own neighbours do not overlap");
+        assert!(coincident_overlap(&fan).abs() < 1e-9);
+        assert!((coincident_overlap(&both) - 4.0).abs() < 1e-6, "{}", coincident_overlap(&both));
+        // Half of it again, tilted planes alike: the overlap is half the area.
+        let tilt = |p: Vec3| Vec3::new(p.x, p.y + 0.3 * p.x + 0.2 * p.z, p.z);
+        let half = [[v(0.0, -1.0), v(0.0, 1.0), v(1.0, 1.0)], [v(0.0, -1.0), v(1.0, 1.0), v(1.0, -1.0)]];
+        let tilted: Vec<[Vec3; 3]> = quad.iter().chain(&half).map(|t| t.map(tilt)).collect();
+        let area_half: f64 = half.iter().map(|t| area(&t.map(tilt))).sum();
+        assert!((coincident_overlap(&tilted) - area_half).abs() < 1e-3 * area_half, "{}", coincident_overlap(&tilted));
+        // The same face turned the other way is the other side of a thin wall.
+        let back: Vec<[Vec3; 3]> =
+            quad.iter().chain(quad.iter().map(|t| [t[0], t[2], t[1]]).collect::<Vec<_>>().iter()).copied().collect();
+        assert!(coincident_overlap(&back).abs() < 1e-9);
+    }
+
     use super::*;
 
     #[test]

@@ -313,3 +313,44 @@ fn a_lamp_a_million_times_brighter_keeps_light_linear() {
         assert!(sum_error < 1e-3, "{name}: {m_both} against {m_dim} + {m_bright}");
     }
 }
+
+/// A face given twice with different triangulations (the floor as a quad and again as
+/// four triangles fanned from its centre), which the duplicate check cannot see: the
+/// region is sampled once and its area counted once, so the room renders as with one
+/// floor (measured: indirect mean 0.31 % darker, beauty 0.09 %; bound 1 %; before,
+/// the indirect light was 22.6 % brighter), and surfelize says what it found.
+#[test]
+fn a_face_given_twice_triangulated_differently_renders_like_it_once() {
+    let render = |floor: &str| {
+        let d = tempfile::tempdir().unwrap();
+        write(
+            d.path(),
+            "room.mtl",
+            "newmtl wall\nKd 0.7 0.7 0.7\nnewmtl red\nKd 0.8 0.1 0.1\nnewmtl lamp\nKd 0 0 0\nKe 15 15 15\n",
+        );
+        let obj = format!(
+            "mtllib room.mtl\n\
+             v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
+             v -0.3 0.99 -0.3\nv 0.3 0.99 -0.3\nv 0.3 0.99 0.3\nv -0.3 0.99 0.3\nv 0 -1 0\n\
+             usemtl wall\nf 1 2 3 4\nf 5 8 7 6\n{floor}\nf 4 3 7 8\nf 2 6 7 3\n\
+             usemtl red\nf 1 4 8 5\nusemtl lamp\nf 9 10 11 12\n"
+        );
+        write(d.path(), "room.obj", &obj);
+        write(d.path(), "scene.toml", "[[geometry]]\nobj = \"room.obj\"\n[bake]\nsurfel_count = 20000\n");
+        let r = run("surfelize", &["scene.toml", "-o", "out"], d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        let shots = "[[shot]]\nname = \"view\"\neye = [0.0, 0.0, 0.95]\ntarget = [-0.3, -0.5, -1.0]\nfov = 70\n\
+                     width = 32\nheight = 32\nspp = 2\n";
+        (bake_and_gather(d.path(), shots, &[]), r.stderr)
+    };
+    let (once, quiet) = render("f 1 5 6 2");
+    let (twice, said) = render("f 1 5 6 2\nf 13 1 5\nf 13 5 6\nf 13 6 2\nf 13 2 1");
+    assert!(!quiet.contains("coincident"), "{quiet}");
+    assert!(said.contains("coincident faces") && said.contains("4.000000"), "{said}");
+    for layer in ["beauty", "indirect"] {
+        let name = format!("{layer}.G");
+        let (a, b) = (mean(once.channel(&name).unwrap()), mean(twice.channel(&name).unwrap()));
+        eprintln!("face given twice: {name} once {a:.5} twice {b:.5} ({:+.2} %)", 100.0 * (b / a - 1.0));
+        assert!((b / a - 1.0).abs() < 0.01, "{name}: {b} against {a} with the face once");
+    }
+}

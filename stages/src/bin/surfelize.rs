@@ -91,6 +91,13 @@ fn body(args: Args) -> anyhow::Result<()> {
     let shading = Shading::new(&scene.materials, &texture_views);
     let (surfels, stats) = surfelize(scene.mesh.view(), &shading, &params, &progress)
         .with_context(|| format!("{}: cannot sample surfels", args.scene.display()))?;
+    if stats.coincident_area > 0.0 {
+        ui.warn(format!(
+            "{}: {:.6} of surface area is covered by coincident faces (a face given twice, triangulated differently); it is counted once",
+            args.scene.display(),
+            stats.coincident_area
+        ));
+    }
     drop(progress);
 
     let version = pbgi_formats::container::creator_version();
