@@ -283,20 +283,25 @@ fn parse_pixel(s: &str) -> anyhow::Result<(u32, u32)> {
     parse().with_context(|| format!("--microbuffer {s:?}: expected X,Y pixel coordinates, e.g. 256,300"))
 }
 
+/// Channels `NAME.R`, `NAME.G`, `NAME.B` of `v` (bare `R, G, B` for an empty name).
+fn rgb_channels(name: &str, v: &[glam::Vec3]) -> Vec<(String, Vec<f32>)> {
+    ["R", "G", "B"]
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let key = if name.is_empty() { (*c).to_owned() } else { format!("{name}.{c}") };
+            (key, v.iter().map(|p| p[k]).collect())
+        })
+        .collect()
+}
+
 /// The frame as EXR channels: `beauty.R` … plus bare `R, G, B` (the beauty) for viewers.
 fn layers(f: &Frame) -> ChannelImage {
     let mut channels = Vec::new();
-    let mut rgb = |name: &str, v: &[glam::Vec3]| {
-        for (k, c) in ["R", "G", "B"].iter().enumerate() {
-            let key = if name.is_empty() { (*c).to_owned() } else { format!("{name}.{c}") };
-            channels.push((key, v.iter().map(|p| p[k]).collect()));
-        }
-    };
-    rgb("", &f.beauty);
-    rgb("beauty", &f.beauty);
-    rgb("direct", &f.direct);
-    rgb("indirect", &f.indirect);
-    rgb("albedo", &f.albedo);
+    for (name, v) in [("", &f.beauty), ("beauty", &f.beauty), ("direct", &f.direct), ("indirect", &f.indirect)] {
+        channels.extend(rgb_channels(name, v));
+    }
+    channels.extend(rgb_channels("albedo", &f.albedo));
     for (k, c) in ["X", "Y", "Z"].iter().enumerate() {
         channels.push((format!("normal.{c}"), f.normal.iter().map(|p| p[k]).collect()));
     }
@@ -332,19 +337,18 @@ fn write_microbuffer(
     let img = ChannelImage {
         width: res,
         height: res,
-        channels: vec![
-            ("R".into(), rad.iter().map(|c| c.x).collect()),
-            ("G".into(), rad.iter().map(|c| c.y).collect()),
-            ("B".into(), rad.iter().map(|c| c.z).collect()),
-            ("coverage.Y".into(), cover),
-            (
+        channels: [
+            rgb_channels("", &rad),
+            vec![("coverage.Y".into(), cover)],
+            vec![(
                 "depth.Z".into(),
                 flip(&mb.texels.iter().map(|x| x.depth).collect::<Vec<_>>())
                     .iter()
                     .map(|d| if d.is_finite() { *d } else { 0.0 })
                     .collect(),
-            ),
-        ],
+            )],
+        ]
+        .concat(),
     };
     let stem = format!("{shot}.mb-{x}-{y}");
     image_io::write_exr(&out.join(format!("{stem}.exr")), &img)?;
@@ -355,14 +359,7 @@ fn write_microbuffer(
     let truth_img = ChannelImage {
         width: res,
         height: res,
-        channels: vec![
-            ("R".into(), seen.iter().map(|c| c.x).collect()),
-            ("G".into(), seen.iter().map(|c| c.y).collect()),
-            ("B".into(), seen.iter().map(|c| c.z).collect()),
-            ("diff.R".into(), diff.iter().map(|c| c.x).collect()),
-            ("diff.G".into(), diff.iter().map(|c| c.y).collect()),
-            ("diff.B".into(), diff.iter().map(|c| c.z).collect()),
-        ],
+        channels: [rgb_channels("", &seen), rgb_channels("diff", &diff)].concat(),
     };
     image_io::write_exr(&out.join(format!("{stem}.truth.exr")), &truth_img)?;
     image_io::write_png(&out.join(format!("{stem}.truth.png")), res, res, &seen, 1.0)?;
