@@ -452,8 +452,10 @@ impl Microbuffer {
     ///   a wall does not show through); at a silhouette it hides nothing more (a box's
     ///   sides, seen from above inside its top's outline, must not darken the floor
     ///   around it: they did by 12–23 % of the silhouette texels);
-    /// - anything else fits in the open part if it can ([`seen_share`]): side by side
-    ///   with what is in front, as where a floor meets the wall in front of it.
+    /// - anything else takes what it covers of the open part first: side by side with
+    ///   what is in front, as where a floor meets the wall in front of it.
+    ///
+    /// The rest then fits in what is still open if it can ([`seen_share`]).
     #[inline]
     fn composite(&self, t: usize) -> (Rgb, f32) {
         let (s1, c1) = (self.texels[t].radiance, self.texels[t].coverage);
@@ -467,19 +469,12 @@ impl Microbuffer {
         // Turned away and black: what a one-sided surface shows from behind (a cluster
         // whose axis is turned away but that shines is partly facing: not a far side).
         let f2 = &self.front2[t];
-        if f2.normal.dot(f2.point) > 0.0 && s2 == Rgb::ZERO {
-            let open1 = 1.0 - o1;
-            let seen2 = (o2 - o1).clamp(0.0, open1);
-            let frac2 = seen2 / o2;
-            let share = seen_share(1.0 - (open1 - seen2), cr);
-            (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
-        } else {
-            // Front to back, each layer takes what it covers of the open part first.
-            let seen2 = o2.min(1.0 - o1);
-            let frac2 = seen2 / o2;
-            let share = seen_share(o1 + seen2, cr);
-            (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
-        }
+        let far_side = f2.normal.dot(f2.point) > 0.0 && s2 == Rgb::ZERO;
+        // The share of the texel the second layer covers that the front left open.
+        let seen2 = if far_side { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
+        let frac2 = seen2 / o2;
+        let share = seen_share(o1 + seen2, cr);
+        (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
     }
 
     /// The second surface over the rest, as energy and covered share (for folding it
@@ -501,11 +496,7 @@ impl Microbuffer {
             return;
         }
         if self.texels[t].occlusion == 0.0 {
-            self.texels[t].depth = z;
-            self.texels[t].radiance = a * l;
-            self.texels[t].coverage = a;
-            self.texels[t].occlusion = o;
-            self.front[t] = *surface;
+            self.set_front(t, a, o, l, z, surface);
             return;
         }
         if same_surface(&self.front[t], surface) {
@@ -524,11 +515,7 @@ impl Microbuffer {
             self.texels[t].coverage2 = self.texels[t].coverage;
             self.texels[t].occlusion2 = self.texels[t].occlusion;
             self.front2[t] = self.front[t];
-            self.texels[t].depth = z;
-            self.texels[t].radiance = a * l;
-            self.texels[t].coverage = a;
-            self.texels[t].occlusion = o;
-            self.front[t] = *surface;
+            self.set_front(t, a, o, l, z, surface);
             return;
         }
         // Behind the nearest surface: the second layer, depth-tested the same way, so
@@ -558,6 +545,13 @@ impl Microbuffer {
         if self.texels[t].occlusion2 > 0.0 {
             (self.texels[t].behind, self.texels[t].behind_cover) = self.second_over_rest(t);
         }
+    }
+
+    #[inline]
+    fn set_front(&mut self, t: usize, a: f32, o: f32, l: Rgb, z: f32, surface: &SplatSurface) {
+        let x = &mut self.texels[t];
+        (x.depth, x.radiance, x.coverage, x.occlusion) = (z, a * l, a, o);
+        self.front[t] = *surface;
     }
 
     #[inline]

@@ -427,6 +427,7 @@ pub fn true_microbuffer(scene: &SceneRefs<'_>, mb: &Microbuffer, params: &Render
     use crate::microbuffer::square_to_hemisphere;
     let res = mb.res;
     let origin = crate::raycast::offset_ray_origin(mb.origin(), mb.normal());
+    let shading = Shading::new(scene.materials, scene.textures);
     let mut scratch = Scratch::default();
     let mut arrivals = Vec::new();
     (0..res * res)
@@ -446,7 +447,7 @@ pub fn true_microbuffer(scene: &SceneRefs<'_>, mb: &Microbuffer, params: &Render
                     if !hit.front && !material.two_sided {
                         continue;
                     }
-                    let albedo = diffuse_albedo(&Shading::new(scene.materials, scene.textures), material, hit.uv);
+                    let albedo = diffuse_albedo(&shading, material, hit.uv);
                     if albedo.max_element() <= 0.0 {
                         continue;
                     }

@@ -178,9 +178,9 @@ pub fn surfelize(
     if !(total_area > 0.0 && total_area.is_finite()) {
         return Err(SurfelizeError::NoArea);
     }
-    // A face given twice gets candidates twice, which elimination thins to the density
-    // everywhere else; but the disks' area A/N must not count it twice (22 % too much
-    // indirect light in a room whose floor was given twice).
+    // A face given twice would get candidates twice (elimination left such a floor 1.7×
+    // as dense) and count its area twice in A/N: 22 % too much indirect light in a room
+    // whose floor was given twice. Its later copy gives way below, and A counts it once.
     let coincident = triangle::coincident_pairs(tris.positions);
     let coincident_area = coincident.iter().map(|p| p.2).sum::<f64>().min(0.5 * total_area);
     let surface_area = total_area - coincident_area;

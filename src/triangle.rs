@@ -133,18 +133,19 @@ pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
         let scale = n.length() / n[drop].abs();
         let flat: Vec<[[f64; 2]; 3]> =
             tris.iter().map(|&t| positions[t].map(|p| [f64::from(p[a]), f64::from(p[b])])).collect();
-        let bounds = |q: &[[f64; 2]; 3], k: usize| {
+        let range = |q: &[[f64; 2]; 3], k: usize| {
             (
                 q.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min),
                 q.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max),
             )
         };
+        let bounds: Vec<_> = flat.iter().map(|q| (range(q, 0), range(q, 1))).collect();
         let mut order: Vec<usize> = (0..flat.len()).collect();
-        order.sort_by(|&i, &j| bounds(&flat[i], 0).0.total_cmp(&bounds(&flat[j], 0).0));
+        order.sort_by(|&i, &j| bounds[i].0.0.total_cmp(&bounds[j].0.0));
         for (k, &i) in order.iter().enumerate() {
-            let (xi, yi) = (bounds(&flat[i], 0), bounds(&flat[i], 1));
+            let (xi, yi) = bounds[i];
             for &j in &order[k + 1..] {
-                let (xj, yj) = (bounds(&flat[j], 0), bounds(&flat[j], 1));
+                let (xj, yj) = bounds[j];
                 if xj.0 >= xi.1 {
                     break;
                 }
