@@ -198,9 +198,16 @@ fn the_sponza_scene_loads_with_its_textures_when_the_data_is_present() {
     let scene = root().join("scenes/sponza/scene.toml");
     let r = run("surfelize", &[scene.to_str().unwrap(), "-o", "out", "--count", "20000"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
-    // The one warning: two of its 66 445 triangles repeat others.
+    // Two warnings: two of its 66 445 triangles repeat others, and some faces are given
+    // twice with different triangulations (0.73 m² of coincident surface).
     let warnings: Vec<&str> = r.stderr.lines().filter(|l| l.contains("warning")).collect();
-    assert!(warnings.len() == 1 && warnings[0].contains("dropped 2 duplicate triangles"), "{}", r.stderr);
+    assert!(
+        warnings.len() == 2
+            && warnings[0].contains("dropped 2 duplicate triangles")
+            && warnings[1].contains("covered by coincident faces"),
+        "{}",
+        r.stderr
+    );
     let said = format!("{}{}", r.stdout, r.stderr);
     assert!(said.contains("66443 triangles, 10 textures"), "{said}");
     // Textured surfels are not all their materials' Kd: the reflectance varies.
