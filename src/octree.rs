@@ -270,6 +270,14 @@ impl Parts {
 /// Runs at least this long are split into parallel tasks.
 const PARALLEL_RUN: usize = 1 << 16;
 
+/// One step of the tree's plan, in preorder (see [`Builder::tree`]).
+enum PlanStep {
+    /// A node over `[lo, hi)` whose `children` steps follow (each with its subtree).
+    Top { lo: usize, hi: usize, children: usize },
+    /// A subtree over `[lo, hi)` built by one task.
+    Task { lo: usize, hi: usize, level: u32 },
+}
+
 struct Builder<'a> {
     keys: &'a [u64],
     position: &'a [Vec3],
@@ -288,6 +296,69 @@ impl Builder<'_> {
         out
     }
 
+    /// The whole tree, in preorder. Runs shorter than [`PARALLEL_RUN`] are built as
+    /// parallel tasks, each into its own columns; the few nodes above them are planned
+    /// first and the tasks' columns are then appended once, in plan order, into columns
+    /// of the exact final size (nesting the parallel subtrees instead copied every node
+    /// once per parallel level, and page-faulted fresh buffers each time).
+    fn tree(&self, n: usize) -> Nodes {
+        let mut plan = Vec::new();
+        self.plan(0, n, 0, &mut plan);
+        let tasks: Vec<Nodes> = plan
+            .par_iter()
+            .filter_map(|s| match *s {
+                PlanStep::Task { lo, hi, level } => Some(self.subtree(lo, hi, level)),
+                PlanStep::Top { .. } => None,
+            })
+            .collect();
+        let tops = plan.iter().filter(|s| matches!(s, PlanStep::Top { .. })).count();
+        let mut out = Nodes::with_capacity(tops + tasks.iter().map(|t| t.size.len()).sum::<usize>());
+        // Open top nodes: (index, surfel range, children still to come).
+        let mut open: Vec<(usize, usize, usize, usize)> = Vec::new();
+        let mut tasks = tasks.iter();
+        for step in &plan {
+            match *step {
+                PlanStep::Top { lo, hi, children } => {
+                    open.push((out.size.len(), lo, hi, children));
+                    out.push(&self.leaf(lo, lo)); // placeholder, completed below
+                    continue;
+                }
+                PlanStep::Task { .. } => out.append(tasks.next().expect("one subtree per task step")),
+            }
+            // A child is complete: close every top node whose last child it was.
+            while let Some(last) = open.last_mut() {
+                last.3 -= 1;
+                if last.3 > 0 {
+                    break;
+                }
+                let (at, lo, hi, _) = *last;
+                open.pop();
+                let node = self.internal(&out, at, lo, hi);
+                out.set(at, &node);
+            }
+        }
+        out
+    }
+
+    /// The steps of [`Self::tree`] for `[lo, hi)`: a top node for every run at least
+    /// [`PARALLEL_RUN`] long that splits, a task for every shorter run below them.
+    fn plan(&self, lo: usize, hi: usize, level: u32, plan: &mut Vec<PlanStep>) {
+        if hi - lo < PARALLEL_RUN || hi - lo <= self.params.leaf_size as usize {
+            plan.push(PlanStep::Task { lo, hi, level });
+            return;
+        }
+        let parts = self.split(lo, hi, level);
+        let parts = parts.as_slice();
+        if parts.len() == 1 {
+            let (a, b, l) = parts[0];
+            return self.plan(a, b, l, plan);
+        }
+        plan.push(PlanStep::Top { lo, hi, children: parts.len() });
+        for &(a, b, l) in parts {
+            self.plan(a, b, l, plan);
+        }
+    }
+
     fn build(&self, lo: usize, hi: usize, level: u32, out: &mut Nodes) {
         let n = hi - lo;
         if n <= self.params.leaf_size as usize {
@@ -304,15 +375,8 @@ impl Builder<'_> {
         }
         let at = out.size.len();
         out.push(&self.leaf(lo, lo)); // placeholder, completed below
-        if n >= PARALLEL_RUN {
-            let subtrees: Vec<Nodes> = parts.par_iter().map(|&(a, b, l)| self.subtree(a, b, l)).collect();
-            for s in &subtrees {
-                out.append(s);
-            }
-        } else {
-            for &(a, b, l) in parts {
-                self.build(a, b, l, out);
-            }
+        for &(a, b, l) in parts {
+            self.build(a, b, l, out);
         }
         let node = self.internal(out, at, lo, hi);
         out.set(at, &node);
@@ -536,7 +600,7 @@ pub fn build(
         params: *params,
         progress,
     };
-    let mut nodes = if n == 0 { Nodes::default() } else { builder.subtree(0, n, 0) };
+    let mut nodes = if n == 0 { Nodes::default() } else { builder.tree(n) };
     if let Some(e) = &sorted_emission {
         let (emit_node, sh_emit) = emitted_power_sparse(&nodes, &ts, e);
         nodes.emit_node = emit_node;
