@@ -148,15 +148,6 @@ pub enum SurfelizeError {
     BadMaterial { triangle: usize, material: u32, count: usize },
 }
 
-/// A candidate point: its grid cell, where it is, and where on which triangle.
-#[derive(Clone, Copy, Default)]
-struct Candidate {
-    key: u64,
-    position: Vec3,
-    triangle: u32,
-    bary: Vec2,
-}
-
 /// Samples surfels over `tris`; see the module documentation.
 pub fn surfelize(
     tris: Triangles<'_>,
@@ -201,83 +192,112 @@ pub fn surfelize(
     let geometric: Vec<Vec3> =
         tris.positions.par_iter().map(|v| triangle::geometric_normal(v).unwrap_or(Vec3::Z)).collect();
     progress.phase("candidates", tris.len() as u64);
-    // Each triangle writes its candidates into its own slice of one buffer.
-    let mut candidates = vec![Candidate::default(); (starts[tris.len()] - first) as usize];
-    let block = 1024;
-    let mut pieces: Vec<&mut [Candidate]> = Vec::with_capacity(tris.len().div_ceil(block));
-    let mut rest: &mut [Candidate] = &mut candidates;
-    for b in (0..tris.len()).step_by(block) {
-        let len = (starts[(b + block).min(tris.len())] - starts[b]) as usize;
-        let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
-        pieces.push(head);
-        rest = tail;
-    }
-    pieces.into_par_iter().enumerate().for_each(|(k, out)| {
-        let mut n = 0;
-        for t in k * block..((k + 1) * block).min(tris.len()) {
-            let mut rng = Pcg32::for_item(params.seed, &[t as u64]);
-            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
-            let v = &tris.positions[t];
-            for j in 0..starts[t + 1] - starts[t] {
-                let bary = square_to_triangle(r2(j, shift));
-                out[n] = Candidate { key: 0, position: triangle::interpolate(v, bary), triangle: t as u32, bary };
-                n += 1;
+    // Candidate i lies on triangle t with starts[t] <= first + i < starts[t + 1], as the
+    // (i − starts[t] + first)-th point of that triangle's sequence; its barycentrics are
+    // recomputed from that where needed, so the columns stay 16 bytes per candidate.
+    let jitter = |t: usize| {
+        let mut rng = Pcg32::for_item(params.seed, &[t as u64]);
+        Vec2::new(rng.next_f32(), rng.next_f32())
+    };
+    let bary_of = |t: usize, i: usize| square_to_triangle(r2(i as u64 + first - starts[t], jitter(t)));
+    let total = (starts[tris.len()] - first) as usize;
+    let mut cand_position = vec![Vec3::ZERO; total];
+    let mut cand_triangle = vec![0u32; total];
+    {
+        // Each block of triangles writes its candidates into its own slice of the columns.
+        let block = 1024;
+        let mut pieces: Vec<(&mut [Vec3], &mut [u32])> = Vec::with_capacity(tris.len().div_ceil(block));
+        let (mut rest_p, mut rest_t): (&mut [Vec3], &mut [u32]) = (&mut cand_position, &mut cand_triangle);
+        for b in (0..tris.len()).step_by(block) {
+            let len = (starts[(b + block).min(tris.len())] - starts[b]) as usize;
+            let (hp, tp) = std::mem::take(&mut rest_p).split_at_mut(len);
+            let (ht, tt) = std::mem::take(&mut rest_t).split_at_mut(len);
+            pieces.push((hp, ht));
+            (rest_p, rest_t) = (tp, tt);
+        }
+        pieces.into_par_iter().enumerate().for_each(|(k, (out_p, out_t))| {
+            let mut n = 0;
+            for t in k * block..((k + 1) * block).min(tris.len()) {
+                let shift = jitter(t);
+                let v = &tris.positions[t];
+                for j in 0..starts[t + 1] - starts[t] {
+                    out_p[n] = triangle::interpolate(v, square_to_triangle(r2(j, shift)));
+                    out_t[n] = t as u32;
+                    n += 1;
+                }
             }
-        }
-        progress.advance((((k + 1) * block).min(tris.len()) - k * block) as u64);
-    });
-    // Where a later face covers an earlier one, its candidates there give way, so that
-    // the region is sampled once, like any other.
-    if !coincident.is_empty() {
-        let mut earlier: std::collections::HashMap<u32, Vec<u32>> = std::collections::HashMap::new();
-        for &(later, first, _) in &coincident {
-            earlier.entry(later).or_default().push(first);
-        }
-        candidates.retain(|c| {
-            earlier.get(&c.triangle).is_none_or(|firsts| {
-                !firsts.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], c.position))
-            })
+            progress.advance((((k + 1) * block).min(tris.len()) - k * block) as u64);
         });
     }
-    // Cut-out masks: candidates on removed parts go, and the surface they stood for with
-    // them, so the target count and the disk area follow the area that remains.
+    // Candidates that go: where a later face covers an earlier one, its candidates there
+    // give way, so that the region is sampled once, like any other; on the parts a
+    // cut-out mask removes, the candidates go and the surface they stood for with them,
+    // so the target count and the disk area follow the area that remains.
+    let mut removed = vec![false; total];
+    let mut earlier_faces: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
+    for &(later, first_face, _) in &coincident {
+        earlier_faces.entry(later).or_default().push(first_face);
+    }
+    for (&later, firsts) in &earlier_faces {
+        let t = later as usize;
+        for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
+            removed[i] =
+                firsts.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], cand_position[i]));
+        }
+    }
     let mut total_area = surface_area;
     if shading.has_cutouts() {
-        let all = candidates.len();
-        candidates.retain(|c| {
-            let t = c.triangle as usize;
-            let uv = triangle::interpolate2(&tris.uvs[t], c.bary);
-            !shading.cut_out(&materials[tris.material[t] as usize], uv)
+        let before = removed.iter().filter(|&&r| !r).count();
+        removed.par_iter_mut().enumerate().for_each(|(i, r)| {
+            if !*r {
+                let t = cand_triangle[i] as usize;
+                let uv = triangle::interpolate2(&tris.uvs[t], bary_of(t, i));
+                *r = shading.cut_out(&materials[tris.material[t] as usize], uv);
+            }
         });
-        let kept = candidates.len() as f64 / all.max(1) as f64;
-        if candidates.is_empty() {
+        let after = removed.iter().filter(|&&r| !r).count();
+        if after == 0 {
             return Err(SurfelizeError::NoArea);
         }
+        let kept = after as f64 / before.max(1) as f64;
         total_area *= kept;
         target = ((target as f64 * kept).round() as u64).max(1);
     }
-    let m = candidates.len();
 
-    // 2. Grid cells of size 2·r_max, Morton-sorted; then elimination per tile.
-    let r_max = (total_area / (2.0 * 3f64.sqrt() * target as f64)).sqrt() as f32;
-    let bounds = candidates
+    // 2. Grid cells of size 2·r_max, Morton-sorted; then elimination per tile. The sort
+    //    moves (cell, candidate) pairs, 16 bytes, not the candidates.
+    let bounds = cand_position
         .par_iter()
-        .fold(|| crate::bounds::Aabb::EMPTY, |b, c| b.grown(c.position))
+        .zip(&removed)
+        .fold(|| crate::bounds::Aabb::EMPTY, |b, (&p, &r)| if r { b } else { b.grown(p) })
         .reduce(|| crate::bounds::Aabb::EMPTY, crate::bounds::Aabb::union);
+    let r_max = (total_area / (2.0 * 3f64.sqrt() * target as f64)).sqrt() as f32;
     let extent = bounds.extent().max_element();
     let cell = (2.0 * r_max).max(extent / (morton::MAX_COORD as f32 - 1.0)).max(f32::MIN_POSITIVE);
-    progress.phase("sort", m as u64);
-    candidates.par_iter_mut().for_each(|c| {
-        let g = ((c.position - bounds.min) / cell).floor().max(Vec3::ZERO).min(Vec3::splat(morton::MAX_COORD as f32));
-        c.key = morton::encode(g.x as u32, g.y as u32, g.z as u32);
-    });
-    crate::radix_sort::sort_by_key(&mut candidates, |c| c.key);
-    progress.advance(m as u64);
-    let sorted = candidates;
-    let keys: Vec<u64> = sorted.par_iter().map(|c| c.key).collect();
-    let sorted_positions: Vec<Vec3> = sorted.par_iter().map(|c| c.position).collect();
-    let sorted_normals: Vec<Vec3> = sorted.par_iter().map(|c| geometric[c.triangle as usize]).collect();
-    let sorted_triangles: Vec<u32> = sorted.par_iter().map(|c| c.triangle).collect();
+    progress.phase("sort", total as u64);
+    let cell_key = |p: Vec3| {
+        let g = ((p - bounds.min) / cell).floor().max(Vec3::ZERO).min(Vec3::splat(morton::MAX_COORD as f32));
+        morton::encode(g.x as u32, g.y as u32, g.z as u32)
+    };
+    let mut order: Vec<(u64, u32)> = if removed.iter().any(|&r| r) {
+        (0..total as u32)
+            .into_par_iter()
+            .filter(|&i| !removed[i as usize])
+            .map(|i| (cell_key(cand_position[i as usize]), i))
+            .collect()
+    } else {
+        cand_position.par_iter().enumerate().map(|(i, &p)| (cell_key(p), i as u32)).collect()
+    };
+    drop(removed);
+    crate::radix_sort::sort_by_key(&mut order, |o| o.0);
+    let m = order.len();
+    progress.advance(total as u64);
+    let keys: Vec<u64> = order.par_iter().map(|o| o.0).collect();
+    let sorted_positions: Vec<Vec3> = order.par_iter().map(|o| cand_position[o.1 as usize]).collect();
+    drop(cand_position);
+    let sorted_triangles: Vec<u32> = order.par_iter().map(|o| cand_triangle[o.1 as usize]).collect();
+    drop(cand_triangle);
+    let sorted_normals: Vec<Vec3> = sorted_triangles.par_iter().map(|&t| geometric[t as usize]).collect();
 
     let keep_fraction = (target as f64 / m.max(1) as f64).min(1.0) as f32;
     let elim = EliminationParams { r_max, keep_fraction, normal_cosine: 0.5 };
@@ -294,34 +314,35 @@ pub fn surfelize(
     // 3. Surfels from the survivors.
     progress.phase("surfels", kept.len() as u64);
     let radius = (total_area / (std::f64::consts::PI * kept.len().max(1) as f64)).sqrt() as f32;
-    let surfel = |s: u32| {
-        let c = sorted[s as usize];
-        let ti = c.triangle as usize;
-        let shading = triangle::interpolate(&tris.normals[ti], c.bary).normalize_or_zero();
+    let normal = |s: usize| {
+        let ti = sorted_triangles[s] as usize;
+        let shading = triangle::interpolate(&tris.normals[ti], bary_of(ti, order[s].1 as usize)).normalize_or_zero();
         let geo = geometric[ti];
         if shading.is_finite() && shading.dot(geo) > 0.0 { shading } else { geo }
     };
+    let out_normal: Vec<Vec3> = kept.par_iter().map(|&s| normal(s as usize)).collect();
     let out = SurfelColumns {
         position: kept.par_iter().map(|&s| sorted_positions[s as usize]).collect(),
-        normal: kept.par_iter().map(|&s| surfel(s)).collect(),
         radius: vec![radius; kept.len()],
-        material: kept.par_iter().map(|&s| tris.material[sorted[s as usize].triangle as usize]).collect(),
+        material: kept.par_iter().map(|&s| tris.material[sorted_triangles[s as usize] as usize]).collect(),
         reflectance: kept
             .par_iter()
-            .map(|&s| {
-                let t = sorted[s as usize].triangle as usize;
+            .zip(&out_normal)
+            .map(|(&s, &n)| {
+                let t = sorted_triangles[s as usize] as usize;
                 let material = &materials[tris.material[t] as usize];
                 shading.surfel_reflectance(
                     material,
                     &tris.positions[t],
                     &tris.uvs[t],
                     sorted_positions[s as usize],
-                    surfel(s),
+                    n,
                     radius,
                 )
             })
             .collect(),
-        triangle: kept.par_iter().map(|&s| sorted[s as usize].triangle).collect(),
+        triangle: kept.par_iter().map(|&s| sorted_triangles[s as usize]).collect(),
+        normal: out_normal,
     };
     let stats = SurfelizeStats {
         triangles: tris.len() as u64,
