@@ -377,6 +377,63 @@ mod tests {
     }
 
     #[test]
+    fn a_receiver_nearer_a_bright_wall_than_its_cluster_centre_sees_it_larger() {
+        // Only the wall z = 1 shines. Receivers facing it, spread along the normal: the
+        // nearer ones must get more of it, as they do alone, though they share one far
+        // field seen from the cluster's centre.
+        let (s, l) = room(0.04, |p| if p.z > 0.99 { Rgb::ONE } else { Rgb::ZERO });
+        let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let gt = GatherTree::new(&view);
+        let params = GatherParams::default();
+        let layout = Layout::new(params.resolution);
+        let (mut mb, mut shared) = (Microbuffer::new(params.resolution), SphereBuffer::new(params.resolution));
+        let receivers: Vec<ReceiverPoint> = (0..7)
+            .map(|k| ReceiverPoint {
+                position: Vec3::new(0.0, 0.0, 0.2 + 0.02 * k as f32),
+                normal: Vec3::Z,
+                view_distance: 0.6,
+            })
+            .collect();
+        let members: Vec<u32> = (0..receivers.len() as u32).collect();
+        let (mut gs, mut fs, mut out, mut frontier) =
+            (GatherStats::default(), FactorStats::default(), Vec::new(), Vec::new());
+        let factor = FactorParams::default();
+        gather_cluster(
+            &gt,
+            &layout,
+            &mut shared,
+            &mut mb,
+            &mut frontier,
+            &receivers,
+            &members,
+            &params,
+            &factor,
+            &mut gs,
+            &mut fs,
+            &mut out,
+        );
+        assert!(fs.shared_splats > 100, "the wall is shared: {fs:?}");
+        let alone: Vec<f32> = receivers
+            .iter()
+            .map(|r| {
+                gather::gather(&gt, &layout, &mut mb, r.position, r.normal, &params, &mut GatherStats::default())
+                    .irradiance
+                    .x
+            })
+            .collect();
+        let shared_e: Vec<f32> = out.iter().map(|i| i.irradiance.x).collect();
+        for (a, b) in alone.iter().zip(&shared_e) {
+            // Without the correction the ends were 5.9 % off (all got the centre's value).
+            assert!((a - b).abs() < 0.025 * a, "shared {shared_e:?} against alone {alone:?}");
+        }
+        let (rise_alone, rise_shared) = (alone[6] - alone[0], shared_e[6] - shared_e[0]);
+        assert!(rise_alone > 0.02 * alone[0], "the wall grows as the receiver nears it: {alone:?}");
+        // Outlines grow with the magnification, covered texels stay: about 2/3 of the rise.
+        assert!((rise_shared - rise_alone).abs() < 0.5 * rise_alone, "rise {rise_shared} shared, {rise_alone} alone");
+    }
+
+    #[test]
     fn clusters_are_bounded_in_size_spread_and_normals() {
         let mut receivers = receivers_near(Vec3::ZERO, Vec3::Z, 0.5, 200);
         receivers.extend(receivers_near(Vec3::new(0.0, 0.0, 0.3), Vec3::X, 0.01, 20));

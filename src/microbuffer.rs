@@ -394,6 +394,27 @@ impl Microbuffer {
             let half = &shared.halves[k];
             let mut texel = half.texels[s];
             let shift = offset.dot(*world);
+            // Seen from the receiver, a surface at distance t from the centre lies at
+            // about t − shift and looks m = (t / (t − shift))² as large. A texel it only
+            // partly covers (an outline, or an item smaller than a texel) grows by m in
+            // coverage and energy, up to full; a texel it covers does not change (the
+            // radiance of an extended surface is the same from anywhere). Else the shared
+            // far field dims what a receiver is nearer to than the centre, brightens
+            // what it is farther from, and the error changes from cluster to cluster.
+            let magnify = |t: f32, c: f32| {
+                let r = t - shift;
+                if !(t.is_finite() && r > 0.0 && c > 0.0 && c < 1.0) {
+                    return 1.0;
+                }
+                ((c * (t / r) * (t / r)).min(1.0)) / c
+            };
+            let (m1, m2) = (magnify(texel.depth, texel.coverage), magnify(texel.depth2, texel.coverage2));
+            texel.radiance *= m1;
+            texel.coverage *= m1;
+            texel.occlusion *= m1;
+            texel.radiance2 *= m2;
+            texel.coverage2 *= m2;
+            texel.occlusion2 *= m2;
             texel.depth -= shift;
             texel.depth2 -= shift;
             self.texels[t] = texel;
