@@ -279,17 +279,22 @@ pub fn surfelize(
         let g = ((p - bounds.min) / cell).floor().max(Vec3::ZERO).min(Vec3::splat(morton::MAX_COORD as f32));
         morton::encode(g.x as u32, g.y as u32, g.z as u32)
     };
-    let mut order: Vec<(u64, u32)> = if removed.iter().any(|&r| r) {
-        (0..total as u32)
-            .into_par_iter()
-            .filter(|&i| !removed[i as usize])
-            .map(|i| (cell_key(cand_position[i as usize]), i))
-            .collect()
-    } else {
-        cand_position.par_iter().enumerate().map(|(i, &p)| (cell_key(p), i as u32)).collect()
-    };
+    // Removed candidates take a key past every kept one and are cut off after the sort
+    // (a filtering collect cost as much as the sort).
+    let mut order: Vec<(u64, u32)> = cand_position
+        .par_iter()
+        .zip(&removed)
+        .enumerate()
+        .map(|(i, (&p, &r))| (if r { u64::MAX } else { cell_key(p) }, i as u32))
+        .collect();
+    let removed_count = removed.par_iter().filter(|&&r| r).count();
     drop(removed);
+    if removed_count > 0 {
+        let past = order.par_iter().map(|o| o.0).filter(|&k| k != u64::MAX).max().unwrap_or(0) + 1;
+        order.par_iter_mut().filter(|o| o.0 == u64::MAX).for_each(|o| o.0 = past);
+    }
     crate::radix_sort::sort_by_key(&mut order, |o| o.0);
+    order.truncate(total - removed_count);
     let m = order.len();
     progress.advance(total as u64);
     let keys: Vec<u64> = order.par_iter().map(|o| o.0).collect();
