@@ -75,15 +75,14 @@ pub struct CellSortedPoints<'a> {
 
 /// Contiguous runs of equal `key >> TILE_SHIFT`: the tiles, as `[start, end)` ranges.
 pub fn tile_ranges(keys: &[u64]) -> Vec<(usize, usize)> {
+    // The keys ascend, so each run's end is a binary search away (a scan read every key).
     let mut tiles = Vec::new();
     let mut start = 0;
-    for i in 1..=keys.len() {
-        if i == keys.len() || keys[i] >> TILE_SHIFT != keys[start] >> TILE_SHIFT {
-            if i > start {
-                tiles.push((start, i));
-            }
-            start = i;
-        }
+    while start < keys.len() {
+        let tile = keys[start] >> TILE_SHIFT;
+        let end = start + keys[start..].partition_point(|&k| k >> TILE_SHIFT == tile);
+        tiles.push((start, end));
+        start = end;
     }
     tiles
 }
