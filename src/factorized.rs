@@ -34,8 +34,12 @@
 //! the usual depth test, and the buffer is integrated with the receiver's cosine. The
 //! price of sharing: the far field is seen from c, not from the receiver, so each far
 //! splat's direction is off by up to ε radians and its solid angle by up to about 2ε
-//! (the receiver is nearer or farther by up to ρ). ε is the one setting that trades
-//! speed for error; `make report` sweeps it.
+//! (the receiver is nearer or farther by up to ρ). The import corrects the solid angle
+//! of what a texel only partly covers (outlines, small items) to first order, by
+//! (t/(t − δ))² with t the texel's depth from c and δ the receiver's offset along the
+//! direction; looking texels up where the receiver sees them instead (the direction
+//! error) was tried and flickered more, texels jumping whole. ε is the one setting
+//! that trades speed for error; `make report` sweeps it.
 
 use crate::gather::{self, GatherParams, GatherStats, GatherTree};
 use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
