@@ -21,7 +21,10 @@
 //!   to the frontier, to be splatted per receiver);
 //! - **parallax-safe** (ρ ≤ ε·(d − ρ): every receiver sees it within ε radians of the
 //!   centre's direction): shared. Splatted once into the cluster's [`SphereBuffer`]
-//!   (both hemispheres around c) as a cluster when it subtends less than the maximal
+//!   (both hemispheres around c, split across the cluster's mean normal, so that a
+//!   flat cluster's receivers import it texel for texel; a fixed world frame made
+//!   every tilted receiver resample it, which cost the Cornell box 0.2 percentage
+//!   points of error and flickered) as a cluster when it subtends less than the maximal
 //!   solid angle σ from the nearest receiver (r² < σ/π·(d − ρ)²); else refined here, a
 //!   leaf's surfels splatted one by one into the shared buffer;
 //! - otherwise, near for every receiver (r² ≥ σ/π·(d + ρ)²): refined here;
@@ -114,8 +117,16 @@ impl ClusterBounds {
         let centre = members.iter().map(|&m| receivers[m as usize].position).sum::<Vec3>() / n;
         let radius = members.iter().map(|&m| receivers[m as usize].position.distance(centre)).fold(0.0, f32::max);
         let sum: Vec3 = members.iter().map(|&m| receivers[m as usize].normal).sum();
-        let axis = sum.normalize_or(Vec3::Z);
-        let cone_cos = members.iter().map(|&m| receivers[m as usize].normal.dot(axis)).fold(1.0, f32::min);
+        let mut axis = sum.normalize_or(Vec3::Z);
+        let cone = |axis: Vec3| members.iter().map(|&m| receivers[m as usize].normal.dot(axis)).fold(1.0, f32::min);
+        // A flat cluster takes its members' normal to the bit, so that the shared far
+        // field's frame is theirs and importing it copies texel for texel.
+        if let Some(&first) = members.first()
+            && cone(axis) > 1.0 - 1e-6
+        {
+            axis = receivers[first as usize].normal;
+        }
+        let cone_cos = cone(axis);
         ClusterBounds { centre, radius, axis, cone_cos }
     }
 }
@@ -187,7 +198,7 @@ pub fn cluster_cut(
     frontier: &mut Vec<u32>,
     stats: &mut FactorStats,
 ) {
-    shared.reset(bounds.centre);
+    shared.reset(bounds.centre, bounds.axis);
     frontier.clear();
     let nodes = &tree.nodes;
     if nodes.is_empty() {

@@ -247,13 +247,13 @@ pub struct Microbuffer {
     import_map: ImportMap,
 }
 
-/// For one receiver normal, each texel's world direction and the [`SphereBuffer`] texel
-/// (half · R² + index) its centre falls in. It depends on the normal alone: the halves'
-/// frames are fixed world axes.
+/// For one receiver normal and shared axis, each texel's world direction and the
+/// [`SphereBuffer`] texel (half · R² + index) its centre falls in.
 #[derive(Clone, Debug, Default)]
 struct ImportMap {
-    /// The normal's bits: -0.0 and 0.0 give different frames (the basis branches on sign).
-    normal: Option<[u32; 3]>,
+    /// The receiver normal's and the shared axis's bits: -0.0 and 0.0 give different
+    /// frames (the basis branches on sign).
+    key: Option<[[u32; 3]; 2]>,
     world: Vec<Vec3>,
     source: Vec<u32>,
 }
@@ -271,9 +271,19 @@ impl SphereBuffer {
         SphereBuffer { halves: [Microbuffer::new(res), Microbuffer::new(res)] }
     }
 
-    pub fn reset(&mut self, centre: Vec3) {
-        self.halves[0].reset(centre, Vec3::Z);
-        self.halves[1].reset(centre, -Vec3::Z);
+    /// Empties both halves around `centre`, split by the plane normal to unit `axis`.
+    /// With the axis of the receivers' normals (a flat cluster's own normal) each
+    /// receiver's hemisphere is the first half texel for texel, so importing it copies
+    /// instead of resampling (resampling between tilted frames lost or doubled texels:
+    /// 0.3 percentage points of the Cornell box's error at R = 16).
+    pub fn reset(&mut self, centre: Vec3, axis: Vec3) {
+        self.halves[0].reset(centre, axis);
+        self.halves[1].reset(centre, -axis);
+    }
+
+    /// The axis of the first half.
+    pub fn axis(&self) -> Vec3 {
+        self.halves[0].normal()
     }
 
     pub fn centre(&self) -> Vec3 {
@@ -283,7 +293,8 @@ impl SphereBuffer {
     /// The half whose hemisphere holds world direction `v` from the centre.
     #[inline]
     pub fn half_for(&mut self, v: Vec3) -> &mut Microbuffer {
-        &mut self.halves[usize::from(v.z < 0.0)]
+        let k = usize::from(v.dot(self.axis()) < 0.0);
+        &mut self.halves[k]
     }
 }
 
@@ -381,9 +392,8 @@ impl Microbuffer {
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
         self.origin = origin;
-        if self.import_map.normal != Some(normal.to_array().map(f32::to_bits))
-            || self.import_map.source.len() != layout.direction.len()
-        {
+        let key = [normal, shared.axis()].map(|v| v.to_array().map(f32::to_bits));
+        if self.import_map.key != Some(key) || self.import_map.source.len() != layout.direction.len() {
             self.map_import(layout, shared);
         }
         let n = self.res * self.res;
@@ -438,13 +448,13 @@ impl Microbuffer {
         map.source.clear();
         for &d in &layout.direction {
             let world = self.to_world(d);
-            let k = usize::from(world.z < 0.0);
+            let k = usize::from(world.dot(shared.axis()) < 0.0);
             let uv = hemisphere_to_square(shared.halves[k].to_local(world)) * res;
             let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
             map.world.push(world);
             map.source.push((k * n + j * self.res + i) as u32);
         }
-        map.normal = Some(self.frame[2].to_array().map(f32::to_bits));
+        map.key = Some([self.frame[2], shared.axis()].map(|v| v.to_array().map(f32::to_bits)));
         self.import_map = map;
     }
 
@@ -779,7 +789,7 @@ mod tests {
     fn import_reuses_its_map_only_for_the_same_normal_bits() {
         let l = Layout::new(8);
         let mut shared = SphereBuffer::new(8);
-        shared.reset(Vec3::new(0.1, 0.0, 0.0));
+        shared.reset(Vec3::new(0.1, 0.0, 0.0), Vec3::Z);
         // Something different in every shared texel, so any wrong mapping shows.
         for (k, half) in shared.halves.iter_mut().enumerate() {
             for t in 0..64 {
@@ -807,6 +817,31 @@ mod tests {
                 "normal {n}"
             );
         }
+    }
+
+    #[test]
+    fn a_receiver_facing_the_shared_axis_imports_it_texel_for_texel() {
+        // Any tilt: the first half's frame is the receiver's own, so nothing is resampled
+        // (a fixed world frame would lose some texels and double others).
+        let l = Layout::new(16);
+        let mut shared = SphereBuffer::new(16);
+        let axis = Vec3::new(0.6, 0.0, 0.8);
+        let centre = Vec3::new(0.3, -0.2, 0.1);
+        shared.reset(centre, axis);
+        for (k, half) in shared.halves.iter_mut().enumerate() {
+            for t in 0..256 {
+                half.texels[t].occlusion = 1.0;
+                half.texels[t].coverage = 1.0;
+                half.texels[t].radiance = Rgb::new(t as f32, k as f32, 1.0);
+                half.texels[t].depth = 2.0 + t as f32;
+            }
+        }
+        let mut mb = Microbuffer::new(16);
+        mb.import(&l, &shared, centre, axis);
+        for t in 0..256 {
+            assert_eq!(mb.texels[t].radiance, shared.halves[0].texels[t].radiance, "texel {t}");
+        }
+        assert!((mb.integrate(&l).irradiance.z - shared.halves[0].integrate(&l).irradiance.z).abs() < 1e-4);
     }
 
     #[test]
