@@ -65,7 +65,8 @@ impl Default for FactorParams {
     fn default() -> Self {
         // ε = 0.2 from a sweep on the Cornell box (512², σ 0.1, R 16, 4 spp, against a
         // 4096-spp reference): 3.3× faster than per-receiver gathering for +0.3
-        // percentage points of mean relative error; 0.05 gave 2.0× for +0.2.
+        // percentage points of mean relative error; 0.05 gave 2.0× for +0.2. Since the
+        // shared far field is split across the cluster's normal: 4.1× (1 spp) for +0.09.
         FactorParams { parallax: 0.2, max_receivers: 32, normal_cone_degrees: 30.0 }
     }
 }
