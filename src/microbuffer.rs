@@ -275,7 +275,7 @@ impl SphereBuffer {
     /// With the axis of the receivers' normals (a flat cluster's own normal) each
     /// receiver's hemisphere is the first half texel for texel, so importing it copies
     /// instead of resampling (resampling between tilted frames lost or doubled texels:
-    /// 0.3 percentage points of the Cornell box's error at R = 16).
+    /// 0.2 percentage points of the Cornell box's error at R = 16).
     pub fn reset(&mut self, centre: Vec3, axis: Vec3) {
         self.halves[0].reset(centre, axis);
         self.halves[1].reset(centre, -axis);

@@ -245,9 +245,10 @@ pub fn surfelize(
                 firsts.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], cand_position[i]));
         }
     }
+    let mut kept_count = removed.par_iter().filter(|&&r| !r).count();
     let mut total_area = surface_area;
     if shading.has_cutouts() {
-        let before = removed.iter().filter(|&&r| !r).count();
+        let before = kept_count;
         removed.par_iter_mut().enumerate().for_each(|(i, r)| {
             if !*r {
                 let t = cand_triangle[i] as usize;
@@ -255,11 +256,11 @@ pub fn surfelize(
                 *r = shading.cut_out(&materials[tris.material[t] as usize], uv);
             }
         });
-        let after = removed.iter().filter(|&&r| !r).count();
-        if after == 0 {
+        kept_count = removed.par_iter().filter(|&&r| !r).count();
+        if kept_count == 0 {
             return Err(SurfelizeError::NoArea);
         }
-        let kept = after as f64 / before.max(1) as f64;
+        let kept = kept_count as f64 / before.max(1) as f64;
         total_area *= kept;
         target = ((target as f64 * kept).round() as u64).max(1);
     }
@@ -287,14 +288,13 @@ pub fn surfelize(
         .enumerate()
         .map(|(i, (&p, &r))| (if r { u64::MAX } else { cell_key(p) }, i as u32))
         .collect();
-    let removed_count = removed.par_iter().filter(|&&r| r).count();
     drop(removed);
-    if removed_count > 0 {
+    if kept_count < total {
         let past = order.par_iter().map(|o| o.0).filter(|&k| k != u64::MAX).max().unwrap_or(0) + 1;
         order.par_iter_mut().filter(|o| o.0 == u64::MAX).for_each(|o| o.0 = past);
     }
     crate::radix_sort::sort_by_key(&mut order, |o| o.0);
-    order.truncate(total - removed_count);
+    order.truncate(kept_count);
     let m = order.len();
     progress.advance(total as u64);
     let keys: Vec<u64> = order.par_iter().map(|o| o.0).collect();
