@@ -345,6 +345,47 @@ mod tests {
             .collect()
     }
 
+    /// Gathers `receivers` as one cluster with the default settings.
+    fn gather_as_one_cluster(
+        gt: &GatherTree<'_>,
+        receivers: &[ReceiverPoint],
+    ) -> (Vec<Integral>, GatherStats, FactorStats) {
+        let params = GatherParams::default();
+        let layout = Layout::new(params.resolution);
+        let (mut mb, mut shared) = (Microbuffer::new(params.resolution), SphereBuffer::new(params.resolution));
+        let members: Vec<u32> = (0..receivers.len() as u32).collect();
+        let (mut gs, mut fs, mut out, mut frontier) =
+            (GatherStats::default(), FactorStats::default(), Vec::new(), Vec::new());
+        gather_cluster(
+            gt,
+            &layout,
+            &mut shared,
+            &mut mb,
+            &mut frontier,
+            receivers,
+            &members,
+            &params,
+            &FactorParams::default(),
+            &mut gs,
+            &mut fs,
+            &mut out,
+        );
+        (out, gs, fs)
+    }
+
+    /// Gathers each of `receivers` alone with the default settings.
+    fn gather_each_alone(gt: &GatherTree<'_>, receivers: &[ReceiverPoint]) -> (Vec<Integral>, GatherStats) {
+        let params = GatherParams::default();
+        let layout = Layout::new(params.resolution);
+        let mut mb = Microbuffer::new(params.resolution);
+        let mut stats = GatherStats::default();
+        let out = receivers
+            .iter()
+            .map(|r| gather::gather(gt, &layout, &mut mb, r.position, r.normal, &params, &mut stats))
+            .collect();
+        (out, stats)
+    }
+
     #[test]
     fn shared_far_field_matches_per_receiver_gather() {
         // Receivers in the middle of a room lit unevenly (radiance varies over the walls).
@@ -352,43 +393,18 @@ mod tests {
         let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
-        let params = GatherParams::default();
-        let layout = Layout::new(params.resolution);
-        let (mut mb, mut shared) = (Microbuffer::new(params.resolution), SphereBuffer::new(params.resolution));
         let receivers = receivers_near(Vec3::new(0.1, -0.2, 0.0), Vec3::new(0.2, 0.1, 1.0).normalize(), 0.02, 24);
-        let members: Vec<u32> = (0..receivers.len() as u32).collect();
-        let factor = FactorParams::default();
-        let (mut gs, mut fs, mut out) = (GatherStats::default(), FactorStats::default(), Vec::new());
-        let mut frontier = Vec::new();
-        gather_cluster(
-            &gt,
-            &layout,
-            &mut shared,
-            &mut mb,
-            &mut frontier,
-            &receivers,
-            &members,
-            &params,
-            &factor,
-            &mut gs,
-            &mut fs,
-            &mut out,
-        );
+        let (out, gs, fs) = gather_as_one_cluster(&gt, &receivers);
         assert!(fs.shared_splats > 100, "most of the room is shared: {fs:?}");
+        let (each, alone) = gather_each_alone(&gt, &receivers);
         let mut worst = 0.0f32;
-        for (r, got) in receivers.iter().zip(&out) {
-            let want =
-                gather::gather(&gt, &layout, &mut mb, r.position, r.normal, &params, &mut GatherStats::default());
+        for (got, want) in out.iter().zip(&each) {
             let e = ((got.irradiance - want.irradiance).abs() / want.irradiance).max_element();
             worst = worst.max(e);
             assert!((got.ambient - want.ambient).abs() < 0.02, "{} vs {}", got.ambient, want.ambient);
         }
         assert!(worst < 0.03, "worst relative difference {worst}");
         // Sharing pays: the receivers visit fewer nodes than alone.
-        let mut alone = GatherStats::default();
-        for r in &receivers {
-            gather::gather(&gt, &layout, &mut mb, r.position, r.normal, &params, &mut alone);
-        }
         assert!(gs.nodes_visited * 3 < alone.nodes_visited, "{} vs {}", gs.nodes_visited, alone.nodes_visited);
     }
 
@@ -401,9 +417,6 @@ mod tests {
         let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
-        let params = GatherParams::default();
-        let layout = Layout::new(params.resolution);
-        let (mut mb, mut shared) = (Microbuffer::new(params.resolution), SphereBuffer::new(params.resolution));
         let receivers: Vec<ReceiverPoint> = (0..7)
             .map(|k| ReceiverPoint {
                 position: Vec3::new(0.0, 0.0, 0.2 + 0.02 * k as f32),
@@ -411,33 +424,9 @@ mod tests {
                 view_distance: 0.6,
             })
             .collect();
-        let members: Vec<u32> = (0..receivers.len() as u32).collect();
-        let (mut gs, mut fs, mut out, mut frontier) =
-            (GatherStats::default(), FactorStats::default(), Vec::new(), Vec::new());
-        let factor = FactorParams::default();
-        gather_cluster(
-            &gt,
-            &layout,
-            &mut shared,
-            &mut mb,
-            &mut frontier,
-            &receivers,
-            &members,
-            &params,
-            &factor,
-            &mut gs,
-            &mut fs,
-            &mut out,
-        );
+        let (out, _, fs) = gather_as_one_cluster(&gt, &receivers);
         assert!(fs.shared_splats > 100, "the wall is shared: {fs:?}");
-        let alone: Vec<f32> = receivers
-            .iter()
-            .map(|r| {
-                gather::gather(&gt, &layout, &mut mb, r.position, r.normal, &params, &mut GatherStats::default())
-                    .irradiance
-                    .x
-            })
-            .collect();
+        let alone: Vec<f32> = gather_each_alone(&gt, &receivers).0.iter().map(|i| i.irradiance.x).collect();
         let shared_e: Vec<f32> = out.iter().map(|i| i.irradiance.x).collect();
         for (a, b) in alone.iter().zip(&shared_e) {
             // Without the correction the ends were 5.9 % off (all got the centre's value).

@@ -785,20 +785,25 @@ mod tests {
         }
     }
 
+    /// Every texel of both halves covered, each with its own radiance and depth.
+    fn fill_distinct(shared: &mut SphereBuffer) {
+        for (k, half) in shared.halves.iter_mut().enumerate() {
+            for (t, texel) in half.texels.iter_mut().enumerate() {
+                texel.occlusion = 1.0;
+                texel.coverage = 1.0;
+                texel.radiance = Rgb::new(t as f32, k as f32, 1.0);
+                texel.depth = 2.0 + t as f32;
+            }
+        }
+    }
+
     #[test]
     fn import_reuses_its_map_only_for_the_same_normal_bits() {
         let l = Layout::new(8);
         let mut shared = SphereBuffer::new(8);
         shared.reset(Vec3::new(0.1, 0.0, 0.0), Vec3::Z);
         // Something different in every shared texel, so any wrong mapping shows.
-        for (k, half) in shared.halves.iter_mut().enumerate() {
-            for t in 0..64 {
-                half.texels[t].occlusion = 1.0;
-                half.texels[t].coverage = 1.0;
-                half.texels[t].radiance = Rgb::new(t as f32, k as f32, 1.0);
-                half.texels[t].depth = 2.0 + t as f32;
-            }
-        }
+        fill_distinct(&mut shared);
         let normals =
             [Vec3::Z, Vec3::new(0.6, 0.0, 0.8), Vec3::new(0.0, 0.0, 1.0), Vec3::new(-0.0, 0.0, 1.0), -Vec3::Z];
         let mut reused = Microbuffer::new(8);
@@ -828,14 +833,7 @@ mod tests {
         let axis = Vec3::new(0.6, 0.0, 0.8);
         let centre = Vec3::new(0.3, -0.2, 0.1);
         shared.reset(centre, axis);
-        for (k, half) in shared.halves.iter_mut().enumerate() {
-            for t in 0..256 {
-                half.texels[t].occlusion = 1.0;
-                half.texels[t].coverage = 1.0;
-                half.texels[t].radiance = Rgb::new(t as f32, k as f32, 1.0);
-                half.texels[t].depth = 2.0 + t as f32;
-            }
-        }
+        fill_distinct(&mut shared);
         let mut mb = Microbuffer::new(16);
         mb.import(&l, &shared, centre, axis);
         for t in 0..256 {
