@@ -394,7 +394,7 @@ impl Microbuffer {
         self.origin = origin;
         let key = [normal, shared.axis()].map(|v| v.to_array().map(f32::to_bits));
         if self.import_map.key != Some(key) || self.import_map.source.len() != layout.direction.len() {
-            self.map_import(layout, shared);
+            self.map_import(layout, shared, key);
         }
         let n = self.res * self.res;
         let offset = origin - shared.centre();
@@ -439,22 +439,23 @@ impl Microbuffer {
         }
     }
 
-    /// Fills the import map for the current frame.
-    fn map_import(&mut self, layout: &Layout, shared: &SphereBuffer) {
+    /// Fills the import map for the current frame and `shared`'s axis, under `key`.
+    fn map_import(&mut self, layout: &Layout, shared: &SphereBuffer, key: [[u32; 3]; 2]) {
         let res = self.res as f32;
+        let axis = shared.axis();
         let n = self.res * self.res;
         let mut map = std::mem::take(&mut self.import_map);
         map.world.clear();
         map.source.clear();
         for &d in &layout.direction {
             let world = self.to_world(d);
-            let k = usize::from(world.dot(shared.axis()) < 0.0);
+            let k = usize::from(world.dot(axis) < 0.0);
             let uv = hemisphere_to_square(shared.halves[k].to_local(world)) * res;
             let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
             map.world.push(world);
             map.source.push((k * n + j * self.res + i) as u32);
         }
-        map.key = Some([self.frame[2], shared.axis()].map(|v| v.to_array().map(f32::to_bits)));
+        map.key = Some(key);
         self.import_map = map;
     }
 
