@@ -10,6 +10,9 @@
 //! The noise scale comes from the renders themselves: each renderer renders twice with
 //! different seeds; the variance of the difference of the two images, pixel by pixel,
 //! gives the variance of any mean over pixels (pixels are independent in both).
+//!
+//! `pbgi-report --mitsuba`: a small sweep with Mitsuba as a second baseline (skipped like
+//! the cross-check), and the clean failure of a Python without Mitsuba (always run).
 
 mod common;
 
@@ -48,8 +51,15 @@ fn mitsuba_python() -> Result<PathBuf, (bool, String)> {
 
 /// Runs pbgi-export (tests/common knows the other stages only).
 fn run_export(args: &[&str], cwd: &Path) -> common::Run {
-    let out =
-        Command::new(env!("CARGO_BIN_EXE_pbgi-export")).args(args).current_dir(cwd).output().expect("binary runs");
+    run_exe(env!("CARGO_BIN_EXE_pbgi-export"), args, cwd)
+}
+
+fn run_report(args: &[&str], cwd: &Path) -> common::Run {
+    run_exe(env!("CARGO_BIN_EXE_pbgi-report"), args, cwd)
+}
+
+fn run_exe(exe: &str, args: &[&str], cwd: &Path) -> common::Run {
+    let out = Command::new(exe).args(args).current_dir(cwd).output().expect("binary runs");
     common::Run {
         status: out.status.code().unwrap_or(-1),
         stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -169,16 +179,24 @@ fn mean_relative(a: &Path, b: &Path, cwd: &Path) -> f64 {
     j["layers"][0]["mean_relative"].as_f64().unwrap()
 }
 
-#[test]
-fn mitsuba_agrees_with_pbgi_reference_on_the_cornell_box() {
-    let python = match mitsuba_python() {
-        Ok(p) => p,
+/// The Python to run Mitsuba with; None (after printing "skipped: `what`: ...") when
+/// there is none. Panics when the one PBGI_MITSUBA_PYTHON names does not work.
+fn mitsuba_or_skip(what: &str) -> Option<PathBuf> {
+    match mitsuba_python() {
+        Ok(p) => Some(p),
         Err((true, why)) => panic!("PBGI_MITSUBA_PYTHON is set but unusable: {why}"),
         Err((false, why)) => {
             // Straight to stderr: the test harness would swallow println! of a passing test.
-            let _ = writeln!(std::io::stderr(), "skipped: Mitsuba 3 cross-check: {why} (.ci/run installs it)");
-            return;
+            let _ = writeln!(std::io::stderr(), "skipped: {what}: {why} (.ci/run installs it)");
+            None
         }
+    }
+}
+
+#[test]
+fn mitsuba_agrees_with_pbgi_reference_on_the_cornell_box() {
+    let Some(python) = mitsuba_or_skip("Mitsuba 3 cross-check") else {
+        return;
     };
     let (scene, shots) = (scene(), shots());
     let d = tempfile::tempdir().unwrap();
@@ -301,4 +319,132 @@ fn mitsuba_agrees_with_pbgi_reference_on_the_cornell_box() {
     let _ = writeln!(std::io::stderr(), "{}", report.join("\n"));
     assert!(chi2 < 1.5 && zmax < 5.0, "blocks differ beyond noise\n{}", report.join("\n"));
     assert!(between < 1.5 * noise, "the renderers differ beyond noise\n{}", report.join("\n"));
+}
+
+/// A bake of the Cornell box with few surfels in `dir` (pbgi-report reads DIR/scene.pbgi
+/// and the scene.toml it records).
+fn small_bake(dir: &Path) {
+    let scene = scene();
+    let r = run("surfelize", &[s(&scene), "-o", s(dir), "--count", "1000", "-q"], dir);
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    for stage in ["bake-direct", "build-tree"] {
+        let r = run(stage, &[s(dir), "-q"], dir);
+        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
+    }
+}
+
+/// The quickest sweep: 32x32, a 16-spp reference, one gather setting (plus the scene's
+/// defaults), the path tracer and Mitsuba at 1 and 4 spp.
+fn report_args<'a>(dir: &'a str, shots: &'a str, python: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec![
+        dir,
+        "--shots",
+        shots,
+        "--shot",
+        "front",
+        "--size",
+        "32,32",
+        "--ref-spp",
+        "16",
+        "--max-solid-angle",
+        "0.4",
+        "--resolution",
+        "8",
+        "--pt-spp",
+        "1,4",
+        "--mitsuba",
+        python,
+        "--mitsuba-spp",
+        "1,4",
+        "-o",
+        out,
+        "-q",
+    ]
+}
+
+#[cfg(unix)]
+#[test]
+fn report_fails_cleanly_without_mitsuba() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path();
+    small_bake(dir);
+    // A "Python" that cannot import Mitsuba: mitsuba_render.py's exit status 2.
+    let python = dir.join("python-without-mitsuba");
+    common::write(
+        dir,
+        "python-without-mitsuba",
+        "#!/bin/sh\necho \"mitsuba_render: cannot import mitsuba: No module named 'mitsuba'\" >&2\nexit 2\n",
+    );
+    std::fs::set_permissions(&python, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let out = dir.join("report");
+    std::fs::create_dir_all(&out).unwrap();
+    common::write(&out, "report.md", "the previous report\n");
+    let shots = shots();
+    let r = run_report(&report_args(s(dir), s(&shots), s(&python), s(&out)), dir);
+    common::assert_clean_failure(&r, s(&python), "cannot import mitsuba");
+    assert!(r.stderr.contains(".venv-mitsuba/bin/pip install mitsuba numpy"), "{}", r.stderr);
+    // Before anything was rendered (no reference), and the previous report is kept.
+    assert_eq!(std::fs::read_to_string(out.join("report.md")).unwrap(), "the previous report\n");
+    let left: Vec<PathBuf> = common::files_under(&out)
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "exr" || e == "csv" || e == "svg"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+/// One CSV as header → column, rows (the report's fields hold no commas here).
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines().map(|l| l.split(',').map(str::to_owned).collect::<Vec<_>>());
+    let header = lines.next().expect("a header");
+    (header, lines.collect())
+}
+
+#[test]
+fn report_times_mitsuba_as_a_second_baseline() {
+    let Some(python) = mitsuba_or_skip("pbgi-report --mitsuba") else {
+        return;
+    };
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path();
+    small_bake(dir);
+    let (out, shots) = (dir.join("report"), shots());
+    let r = run_report(&report_args(s(dir), s(&shots), s(&python), s(&out)), dir);
+    assert_eq!(r.status, 0, "{}", r.stderr);
+
+    let (header, rows) = read_csv(&out.join("report.csv"));
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let num = |row: &[String], name: &str| -> f64 {
+        row[col(name)].parse().unwrap_or_else(|_| panic!("{name} = {:?}", row[col(name)]))
+    };
+    let mitsuba: Vec<&Vec<String>> = rows.iter().filter(|r| r[col("method")] == "mitsuba").collect();
+    let spp: Vec<&str> = mitsuba.iter().map(|r| r[col("spp")].as_str()).collect();
+    assert_eq!(spp, ["1", "4"]);
+    for row in &mitsuba {
+        let variant = &row[col("variant")];
+        assert!(variant.ends_with("_rgb"), "variant {variant}");
+        // The process's wall clock holds the script's own seconds and Python's start.
+        let (wall, render) = (num(row, "wall_s"), num(row, "render_s"));
+        assert!(render > 0.0 && wall > render, "wall {wall} s, render {render} s");
+        let e = num(row, "mean_relative");
+        assert!(e > 0.01 && e < 2.0, "mean relative error {e}");
+        assert!(row[col("speedup_wall_over_mitsuba")].is_empty());
+    }
+    // More samples, less error (4× the samples: about half the error).
+    assert!(num(mitsuba[1], "mean_relative") < 0.8 * num(mitsuba[0], "mean_relative"));
+    let pbgi: Vec<&Vec<String>> = rows.iter().filter(|r| r[col("method")] == "pbgi").collect();
+    assert_eq!(pbgi.len(), 2);
+    for row in &pbgi {
+        assert!(num(row, "speedup_wall_over_mitsuba") > 0.0 && num(row, "speedup_render_over_mitsuba") > 0.0);
+        assert!(num(row, "speedup_wall") > 0.0);
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert_eq!(md.lines().filter(|l| l.starts_with("| mitsuba (")).count(), 2, "{md}");
+    assert!(md.contains("Equal-error speed-up of PBGI over Mitsuba 3 (") && md.contains("Python start-up"), "{md}");
+    let svg = std::fs::read_to_string(out.join("report.svg")).unwrap();
+    assert!(svg.contains("Mitsuba ") && svg.contains("path tracer (spp sweep)"));
+    // The images are gone (no --keep-images), the script's JSON lines are kept.
+    let runs = out.join("runs");
+    assert!(!runs.join("mitsuba-spp4.exr").exists() && runs.join("mitsuba-spp4.json").is_file());
 }

@@ -1,17 +1,18 @@
 //! The error-against-run-time report (`pbgi-report`): the pure part. The binary runs the
 //! renders and measures them; this module turns the measured points into the equal-error
-//! speed-up of PBGI over the path tracer, the CSV, the markdown table and the log-log SVG
-//! plot, so that every number can be checked by a unit test.
+//! speed-ups of PBGI over its baselines (the path tracer `pbgi-reference` and, when it is
+//! timed, Mitsuba 3), the CSV, the markdown table and the log-log SVG plot, so that every
+//! number can be checked by a unit test.
 //!
-//! **Equal-error speed-up.** The path tracer's points (time, error) form a curve. For a
-//! PBGI point of error e, the path tracer's time to reach e is read off that curve by
-//! linear interpolation in log-log space between the two path-tracer points whose errors
-//! bracket e (the first such segment in time order, so a curve flattened by the
-//! reference's own noise still answers). Outside the measured range the curve is extended
-//! with the Monte Carlo power law error ∝ t^p, p = −½ for RMSE and mean relative error
-//! and −1 for relMSE ([`Metric::exponent`]), anchored at the path-tracer point of lowest
-//! (below the range) or highest (above it) error; such speed-ups are marked extrapolated.
-//! The speed-up is that time divided by the PBGI point's time.
+//! **Equal-error speed-up.** A baseline's points (time, error) form a curve. For a PBGI
+//! point of error e, the baseline's time to reach e is read off that curve by linear
+//! interpolation in log-log space between the two baseline points whose errors bracket e
+//! (the first such segment in time order, so a curve flattened by the reference's own
+//! noise still answers). Outside the measured range the curve is extended with the Monte
+//! Carlo power law error ∝ t^p, p = −½ for RMSE and mean relative error and −1 for relMSE
+//! ([`Metric::exponent`]), anchored at the baseline point of lowest (below the range) or
+//! highest (above it) error; such speed-ups are marked extrapolated. The speed-up is that
+//! time divided by the PBGI point's time. Both baselines follow the same rule.
 
 use anyhow::{Context, anyhow, bail};
 use std::fmt::Write as _;
@@ -89,13 +90,93 @@ pub enum Method {
     Pbgi { variant: String },
     /// pbgi-reference at a low spp.
     PathTracer,
+    /// Mitsuba 3 (scripts/mitsuba_render.py), with the variant it ran (`llvm_ad_rgb`, ...).
+    Mitsuba { variant: String },
 }
 
 impl Method {
+    /// The PBGI variant's label, or the baseline's name.
     pub fn name(&self) -> &str {
         match self {
             Method::Pbgi { variant } => variant,
             Method::PathTracer => "path-tracer",
+            Method::Mitsuba { .. } => "mitsuba",
+        }
+    }
+
+    /// The CSV's `method` column.
+    pub fn key(&self) -> &'static str {
+        match self {
+            Method::Pbgi { .. } => "pbgi",
+            Method::PathTracer => "path-tracer",
+            Method::Mitsuba { .. } => "mitsuba",
+        }
+    }
+
+    /// The CSV's `variant` column: gather's flag set or Mitsuba's variant.
+    pub fn variant(&self) -> &str {
+        match self {
+            Method::Pbgi { variant } | Method::Mitsuba { variant } => variant,
+            Method::PathTracer => "",
+        }
+    }
+
+    /// How the table and the summaries name it: `pbgi`, `path-tracer`, `mitsuba (llvm_ad_rgb)`.
+    pub fn label(&self) -> String {
+        match self {
+            Method::Mitsuba { variant } => format!("mitsuba ({variant})"),
+            _ => self.name().to_owned(),
+        }
+    }
+
+    /// The baseline this method is, None for PBGI.
+    pub fn baseline(&self) -> Option<Baseline> {
+        match self {
+            Method::Pbgi { .. } => None,
+            Method::PathTracer => Some(Baseline::PathTracer),
+            Method::Mitsuba { .. } => Some(Baseline::Mitsuba),
+        }
+    }
+}
+
+/// A renderer PBGI is compared with at equal error.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Baseline {
+    PathTracer,
+    Mitsuba,
+}
+
+/// How the report words a baseline.
+struct Words {
+    /// What PBGI is faster than: "path tracing".
+    title: &'static str,
+    /// The renderer: "path tracer".
+    name: &'static str,
+    /// "the path tracer's".
+    possessive: &'static str,
+    /// As an adjective: "path-tracer".
+    adjective: &'static str,
+    /// In table headers: "PT".
+    short: &'static str,
+}
+
+impl Baseline {
+    fn words(self) -> Words {
+        match self {
+            Baseline::PathTracer => Words {
+                title: "path tracing",
+                name: "path tracer",
+                possessive: "the path tracer's",
+                adjective: "path-tracer",
+                short: "PT",
+            },
+            Baseline::Mitsuba => Words {
+                title: "Mitsuba 3",
+                name: "Mitsuba",
+                possessive: "Mitsuba's",
+                adjective: "Mitsuba",
+                short: "Mitsuba",
+            },
         }
     }
 }
@@ -104,9 +185,9 @@ impl Method {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Point {
     pub method: Method,
-    /// gather's maximal solid angle (sr); None for the path tracer.
+    /// gather's maximal solid angle (sr); None for the baselines.
     pub max_solid_angle: Option<f64>,
-    /// gather's microbuffer resolution R; None for the path tracer.
+    /// gather's microbuffer resolution R; None for the baselines.
     pub resolution: Option<u32>,
     pub spp: u32,
     pub seed: u64,
@@ -122,8 +203,12 @@ pub struct Point {
 }
 
 impl Point {
-    pub fn is_pt(&self) -> bool {
-        self.method == Method::PathTracer
+    pub fn is_pbgi(&self) -> bool {
+        self.method.baseline().is_none()
+    }
+
+    pub fn is_from(&self, baseline: Baseline) -> bool {
+        self.method.baseline() == Some(baseline)
     }
 
     pub fn time(&self, clock: Clock) -> f64 {
@@ -141,7 +226,7 @@ pub enum Clock {
     Render,
 }
 
-/// How a time was read off the path-tracer curve.
+/// How a time was read off a baseline's curve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Basis {
     /// Between two measured points.
@@ -159,7 +244,7 @@ impl Basis {
     }
 }
 
-/// The path tracer's error against time, as measured points sorted by time.
+/// A baseline's error against time, as measured points sorted by time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Curve {
     points: Vec<(f64, f64)>,
@@ -228,20 +313,20 @@ pub fn fit_power_law(points: &[(f64, f64)]) -> Option<(f64, f64)> {
     Some((p, (my - p * mx).exp()))
 }
 
-/// The equal-error comparison of one PBGI point with the path tracer.
+/// The equal-error comparison of one PBGI point with a baseline.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SpeedUp {
-    /// The path tracer's time to the same error, seconds.
-    pub pt_time: f64,
-    /// pt_time over the PBGI point's time.
+    /// The baseline's time to the same error, seconds.
+    pub baseline_time: f64,
+    /// baseline_time over the PBGI point's time.
     pub factor: f64,
     pub basis: Basis,
 }
 
-/// The path tracer's curve of `metric` against `clock`.
-pub fn pt_curve(points: &[Point], metric: Metric, clock: Clock) -> Option<Curve> {
+/// `baseline`'s curve of `metric` against `clock`.
+pub fn baseline_curve(points: &[Point], baseline: Baseline, metric: Metric, clock: Clock) -> Option<Curve> {
     let pts: Vec<(f64, f64)> =
-        points.iter().filter(|p| p.is_pt()).map(|p| (p.time(clock), metric.value(&p.errors))).collect();
+        points.iter().filter(|p| p.is_from(baseline)).map(|p| (p.time(clock), metric.value(&p.errors))).collect();
     Curve::new(&pts, metric.exponent())
 }
 
@@ -250,41 +335,44 @@ pub fn speed_up(curve: &Curve, point: &Point, metric: Metric, clock: Clock) -> O
     if !(t > 0.0) {
         return None;
     }
-    let (pt_time, basis) = curve.time_at(metric.value(&point.errors))?;
-    Some(SpeedUp { pt_time, factor: pt_time / t, basis })
+    let (baseline_time, basis) = curve.time_at(metric.value(&point.errors))?;
+    Some(SpeedUp { baseline_time, factor: baseline_time / t, basis })
 }
 
-/// Everything derived from the points: speed-ups per point (None for path-tracer points
-/// and where no curve exists), on both clocks.
+/// PBGI against one baseline: speed-ups per point (None for the baselines' own points
+/// and where the baseline has no curve), on both clocks.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Analysis {
-    pub metric: Metric,
+pub struct Comparison {
+    pub baseline: Baseline,
     pub wall: Vec<Option<SpeedUp>>,
     pub render: Vec<Option<SpeedUp>>,
-    /// Fitted exponent of the path tracer's error against wall time (≈ metric.exponent()
+    /// Fitted exponent of the baseline's error against wall time (≈ metric.exponent()
     /// when the reference is converged enough).
-    pub pt_exponent: Option<f64>,
+    pub exponent: Option<f64>,
+    /// Whether the baseline has points at all.
+    pub measured: bool,
 }
 
-pub fn analyse(points: &[Point], metric: Metric) -> Analysis {
-    let per_clock = |clock| {
-        let curve = pt_curve(points, metric, clock);
-        points
-            .iter()
-            .map(|p| if p.is_pt() { None } else { curve.as_ref().and_then(|c| speed_up(c, p, metric, clock)) })
-            .collect()
-    };
-    let pt: Vec<(f64, f64)> =
-        points.iter().filter(|p| p.is_pt()).map(|p| (p.wall_s, metric.value(&p.errors))).collect();
-    Analysis {
-        metric,
-        wall: per_clock(Clock::Wall),
-        render: per_clock(Clock::Render),
-        pt_exponent: fit_power_law(&pt).map(|f| f.0),
+impl Comparison {
+    pub fn new(points: &[Point], baseline: Baseline, metric: Metric) -> Comparison {
+        let per_clock = |clock| {
+            let curve = baseline_curve(points, baseline, metric, clock);
+            points
+                .iter()
+                .map(|p| if p.is_pbgi() { curve.as_ref().and_then(|c| speed_up(c, p, metric, clock)) } else { None })
+                .collect()
+        };
+        let own: Vec<(f64, f64)> =
+            points.iter().filter(|p| p.is_from(baseline)).map(|p| (p.wall_s, metric.value(&p.errors))).collect();
+        Comparison {
+            baseline,
+            wall: per_clock(Clock::Wall),
+            render: per_clock(Clock::Render),
+            exponent: fit_power_law(&own).map(|f| f.0),
+            measured: !own.is_empty(),
+        }
     }
-}
 
-impl Analysis {
     /// Index of the PBGI point with the largest wall-clock speed-up.
     pub fn best(&self) -> Option<usize> {
         (0..self.wall.len()).filter(|&i| self.wall[i].is_some()).max_by(|&a, &b| {
@@ -293,55 +381,106 @@ impl Analysis {
         })
     }
 
-    /// Index of the first default-settings PBGI point.
-    pub fn default_point(&self, points: &[Point]) -> Option<usize> {
-        points.iter().position(|p| p.is_default && !p.is_pt())
-    }
-
-    /// The summary lines: best and default speed-ups, the path tracer's fitted exponent.
-    pub fn summary(&self, points: &[Point]) -> Vec<String> {
-        let mut out = Vec::new();
+    /// The summary lines: best and default speed-ups, the baseline's fitted exponent.
+    fn summary(&self, points: &[Point], metric: Metric, default: Option<usize>) -> Vec<String> {
+        let (b, words) = (self.baseline, self.baseline.words());
         let describe = |i: usize, what: &str| -> String {
             let p = &points[i];
             let (Some(w), r) = (self.wall[i], self.render[i]) else {
-                return format!("{what}: no path-tracer curve");
+                return format!("{what}: no {} curve", words.adjective);
             };
             let render = r.map_or(String::new(), |r| format!("; render-only {}×", sig(r.factor, 3)));
             format!(
-                "{what} ({}): {}× wall clock ({} s against the path tracer's {} s at {} {}{}{render})",
+                "{what} ({}): {}× wall clock ({} s against {} {} s at {} {}{}{render})",
                 settings(p),
                 sig(w.factor, 3),
                 sig(p.wall_s, 3),
-                sig(w.pt_time, 3),
-                self.metric.label(),
-                sig(self.metric.value(&p.errors), 3),
-                if w.basis == Basis::Extrapolated { ", path-tracer time extrapolated" } else { "" },
+                words.possessive,
+                sig(w.baseline_time, 3),
+                metric.label(),
+                sig(metric.value(&p.errors), 3),
+                if w.basis == Basis::Extrapolated {
+                    format!(", {} time extrapolated", words.adjective)
+                } else {
+                    String::new()
+                },
             )
         };
-        out.push(format!("Equal-error speed-up of PBGI over path tracing ({}):", self.metric.label()));
+        let variants = variants_of(points, b);
+        let of = if variants.is_empty() { String::new() } else { format!("{}; ", variants.join(", ")) };
+        let mut out = vec![format!("Equal-error speed-up of PBGI over {} ({of}{}):", words.title, metric.label())];
         match self.best() {
             Some(i) => out.push(format!("- {}", describe(i, "best"))),
-            None => out.push("- no PBGI point could be compared (no path-tracer points)".to_owned()),
+            None => out.push(format!("- no PBGI point could be compared (no {} points)", words.adjective)),
         }
-        if let Some(i) = self.default_point(points) {
+        if let Some(i) = default {
             out.push(format!("- {}", describe(i, "default settings")));
         }
-        if let Some(p) = self.pt_exponent {
+        if let Some(p) = self.exponent {
             out.push(format!(
-                "- path tracer: {} ∝ t^{:.2} (fitted; an unbiased estimator against a converged reference gives {:.2})",
-                self.metric.label(),
+                "- {}: {} ∝ t^{:.2} (fitted; an unbiased estimator against a converged reference gives {:.2})",
+                words.name,
+                metric.label(),
                 p,
-                self.metric.exponent()
+                metric.exponent()
             ));
         }
         out
     }
 }
 
-/// "σ 0.1 sr, R 16, 4 spp" or "256 spp".
+/// The variants `baseline`'s points name (Mitsuba's), in order of first appearance.
+fn variants_of(points: &[Point], baseline: Baseline) -> Vec<&str> {
+    let mut variants: Vec<&str> = Vec::new();
+    for p in points.iter().filter(|p| p.is_from(baseline) && !p.method.variant().is_empty()) {
+        if !variants.contains(&p.method.variant()) {
+            variants.push(p.method.variant());
+        }
+    }
+    variants
+}
+
+/// Everything derived from the points: PBGI against each baseline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Analysis {
+    pub metric: Metric,
+    pub pt: Comparison,
+    pub mitsuba: Comparison,
+}
+
+pub fn analyse(points: &[Point], metric: Metric) -> Analysis {
+    Analysis {
+        metric,
+        pt: Comparison::new(points, Baseline::PathTracer, metric),
+        mitsuba: Comparison::new(points, Baseline::Mitsuba, metric),
+    }
+}
+
+impl Analysis {
+    /// The comparisons the report shows: the path tracer always, Mitsuba when measured.
+    pub fn shown(&self) -> Vec<&Comparison> {
+        let mut v = vec![&self.pt];
+        if self.mitsuba.measured {
+            v.push(&self.mitsuba);
+        }
+        v
+    }
+
+    /// Index of the first default-settings PBGI point.
+    pub fn default_point(&self, points: &[Point]) -> Option<usize> {
+        points.iter().position(|p| p.is_default && p.is_pbgi())
+    }
+
+    /// The summary lines of every shown comparison.
+    pub fn summary(&self, points: &[Point]) -> Vec<String> {
+        let default = self.default_point(points);
+        self.shown().iter().flat_map(|c| c.summary(points, self.metric, default)).collect()
+    }
+}
+
+/// "pbgi, σ 0.1 sr, R 16, 4 spp" or "path-tracer, 256 spp".
 pub fn settings(p: &Point) -> String {
-    let mut parts = Vec::new();
-    parts.push(p.method.name().to_owned());
+    let mut parts = vec![p.method.label()];
     if let Some(s) = p.max_solid_angle {
         parts.push(format!("σ {} sr", sig(s, 3)));
     }
@@ -377,22 +516,20 @@ fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or(String::new(), |v| v.to_string())
 }
 
-/// The CSV: one line per point, full precision, with the speed-ups of `analysis`.
+/// The CSV: one line per point, full precision, with the speed-ups of `analysis` over
+/// each baseline (the Mitsuba columns are empty when Mitsuba was not timed).
 pub fn csv(points: &[Point], analysis: &Analysis) -> String {
     let m = analysis.metric.key();
     let mut out = String::from(
         "method,variant,max_solid_angle,resolution,spp,seed,flags,wall_s,render_s,mean_relative,rmse,relmse,\
-         default,speedup_metric,pt_wall_s_at_equal_error,speedup_wall,pt_render_s_at_equal_error,speedup_render,basis\n",
+         default,speedup_metric,pt_wall_s_at_equal_error,speedup_wall,pt_render_s_at_equal_error,speedup_render,basis,\
+         mitsuba_wall_s_at_equal_error,speedup_wall_over_mitsuba,mitsuba_render_s_at_equal_error,\
+         speedup_render_over_mitsuba,basis_mitsuba\n",
     );
     for (i, p) in points.iter().enumerate() {
-        let (w, r) = (analysis.wall[i], analysis.render[i]);
-        let variant = match &p.method {
-            Method::Pbgi { variant } => variant.as_str(),
-            Method::PathTracer => "",
-        };
-        let fields = [
-            if p.is_pt() { "path-tracer".to_owned() } else { "pbgi".to_owned() },
-            variant.to_owned(),
+        let mut fields = vec![
+            p.method.key().to_owned(),
+            p.method.variant().to_owned(),
             opt(p.max_solid_angle),
             opt(p.resolution),
             p.spp.to_string(),
@@ -404,13 +541,18 @@ pub fn csv(points: &[Point], analysis: &Analysis) -> String {
             p.errors.rmse.to_string(),
             p.errors.relmse.to_string(),
             p.is_default.to_string(),
-            if p.is_pt() { String::new() } else { m.to_owned() },
-            opt(w.map(|s| s.pt_time)),
-            opt(w.map(|s| s.factor)),
-            opt(r.map(|s| s.pt_time)),
-            opt(r.map(|s| s.factor)),
-            w.map_or(String::new(), |s| s.basis.key().to_owned()),
+            if p.is_pbgi() { m.to_owned() } else { String::new() },
         ];
+        for c in [&analysis.pt, &analysis.mitsuba] {
+            let (w, r) = (c.wall[i], c.render[i]);
+            fields.extend([
+                opt(w.map(|s| s.baseline_time)),
+                opt(w.map(|s| s.factor)),
+                opt(r.map(|s| s.baseline_time)),
+                opt(r.map(|s| s.factor)),
+                w.map_or(String::new(), |s| s.basis.key().to_owned()),
+            ]);
+        }
         let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
         out.push_str(&line.join(","));
         out.push('\n');
@@ -418,21 +560,24 @@ pub fn csv(points: &[Point], analysis: &Analysis) -> String {
     out
 }
 
-/// Order of the table: the path tracer by spp, then each variant (in order of first
-/// appearance) by wall time.
+/// Order of the table: the path tracer by spp, Mitsuba by spp, then each PBGI variant
+/// (in order of first appearance) by wall time.
 pub fn table_order(points: &[Point]) -> Vec<usize> {
     let mut variants: Vec<&str> = Vec::new();
-    for p in points {
-        if !variants.contains(&p.method.name()) && !p.is_pt() {
+    for p in points.iter().filter(|p| p.is_pbgi()) {
+        if !variants.contains(&p.method.name()) {
             variants.push(p.method.name());
         }
     }
-    let rank =
-        |p: &Point| if p.is_pt() { 0 } else { 1 + variants.iter().position(|v| *v == p.method.name()).unwrap_or(0) };
+    let rank = |p: &Point| match p.method.baseline() {
+        Some(Baseline::PathTracer) => 0,
+        Some(Baseline::Mitsuba) => 1,
+        None => 2 + variants.iter().position(|v| *v == p.method.name()).unwrap_or(0),
+    };
     let mut order: Vec<usize> = (0..points.len()).collect();
     order.sort_by(|&a, &b| {
         let (pa, pb) = (&points[a], &points[b]);
-        rank(pa).cmp(&rank(pb)).then(if pa.is_pt() { pa.spp.cmp(&pb.spp) } else { pa.wall_s.total_cmp(&pb.wall_s) })
+        rank(pa).cmp(&rank(pb)).then(if pa.is_pbgi() { pa.wall_s.total_cmp(&pb.wall_s) } else { pa.spp.cmp(&pb.spp) })
     });
     order
 }
@@ -445,26 +590,34 @@ pub fn markdown(points: &[Point], analysis: &Analysis, context: &[String]) -> St
         out.push('\n');
     }
     let metric = analysis.metric.label();
-    let _ = write!(
-        out,
-        "\n| method | σ (sr) | R | spp | wall (s) | render (s) | mean rel. | RMSE | relMSE | PT wall (s) at equal {metric} | speed-up (wall) | speed-up (render) |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
-    );
+    let shown = analysis.shown();
+    out.push_str("\n| method | σ (sr) | R | spp | wall (s) | render (s) | mean rel. | RMSE | relMSE |");
+    for c in &shown {
+        let over = if shown.len() > 1 { format!(" over {}", c.baseline.words().short) } else { String::new() };
+        let _ = write!(
+            out,
+            " {} wall (s) at equal {metric} | speed-up{over} (wall) | speed-up{over} (render) |",
+            c.baseline.words().short
+        );
+    }
+    out.push_str("\n|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    out.push_str(&"---:|".repeat(3 * shown.len()));
+    out.push('\n');
     let mut extrapolated = false;
+    let mut mark = |s: Option<SpeedUp>| match s {
+        Some(s) if s.basis == Basis::Extrapolated => {
+            extrapolated = true;
+            format!("{}×†", sig(s.factor, 3))
+        }
+        Some(s) => format!("{}×", sig(s.factor, 3)),
+        None => String::new(),
+    };
     for i in table_order(points) {
         let p = &points[i];
-        let mark = |s: Option<SpeedUp>, extrapolated: &mut bool| match s {
-            Some(s) if s.basis == Basis::Extrapolated => {
-                *extrapolated = true;
-                format!("{}×†", sig(s.factor, 3))
-            }
-            Some(s) => format!("{}×", sig(s.factor, 3)),
-            None => String::new(),
-        };
-        let name = if p.is_default { format!("{} (default)", p.method.name()) } else { p.method.name().to_owned() };
-        let _ = writeln!(
+        let name = if p.is_default { format!("{} (default)", p.method.label()) } else { p.method.label() };
+        let _ = write!(
             out,
-            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |",
             p.max_solid_angle.map_or(String::new(), |s| sig(s, 3)),
             opt(p.resolution),
             p.spp,
@@ -473,15 +626,18 @@ pub fn markdown(points: &[Point], analysis: &Analysis, context: &[String]) -> St
             sig(p.errors.mean_relative, 3),
             sig(p.errors.rmse, 3),
             sig(p.errors.relmse, 3),
-            analysis.wall[i].map_or(String::new(), |s| sig(s.pt_time, 3)),
-            mark(analysis.wall[i], &mut extrapolated),
-            mark(analysis.render[i], &mut extrapolated),
         );
+        for c in &shown {
+            let time = c.wall[i].map_or(String::new(), |s| sig(s.baseline_time, 3));
+            let _ = write!(out, " {time} | {} | {} |", mark(c.wall[i]), mark(c.render[i]));
+        }
+        out.push('\n');
     }
     if extrapolated {
+        let whose = if let [only] = shown[..] { only.baseline.words().possessive } else { "the baseline's" };
         let _ = writeln!(
             out,
-            "\n† beyond the path tracer's measured errors: its time follows {metric} ∝ t^{} from its nearest point.",
+            "\n† beyond {whose} measured errors: its time follows {metric} ∝ t^{} from its nearest point.",
             analysis.metric.exponent()
         );
     }
@@ -493,27 +649,33 @@ pub fn markdown(points: &[Point], analysis: &Analysis, context: &[String]) -> St
     out
 }
 
-/// The plot: log-log `metric` against wall time, the path tracer as a line through its
-/// points, each PBGI variant and resolution as a line through its solid angles, the
-/// default setting ringed.
+/// The plot: log-log `metric` against wall time, each baseline (the path tracer, Mitsuba)
+/// as a thick line through its points, each PBGI variant and resolution as a line through
+/// its solid angles, the default setting ringed.
 pub fn svg(points: &[Point], metric: Metric, title: &str) -> anyhow::Result<String> {
     use plotters::prelude::*;
     let mut xy: Vec<(f64, f64)> =
         points.iter().map(|p| (p.wall_s, metric.value(&p.errors))).filter(|&(t, e)| usable(t, e)).collect();
-    // Where the path tracer would reach the lowest PBGI error beyond its own points: the
-    // axes take it in, and a thin line shows the power law used there.
-    let mut extension: Vec<(f64, f64)> = Vec::new();
-    if let Some(c) = pt_curve(points, metric, Clock::Wall) {
-        let lowest = c.points().iter().copied().min_by(|a, b| a.1.total_cmp(&b.1));
-        let target = points.iter().filter(|p| !p.is_pt()).map(|p| metric.value(&p.errors)).filter(|&e| e > 0.0);
-        if let (Some(low), Some(min)) = (lowest, target.min_by(f64::total_cmp))
-            && min < low.1
-            && let Some((t, _)) = c.time_at(min)
-        {
-            extension = vec![low, (t, min)];
-            xy.push((t, min));
-        }
-    }
+    // Where a baseline would reach the lowest PBGI error beyond its own points: the axes
+    // take it in, and a thin line shows the power law used there.
+    let lowest_pbgi = points
+        .iter()
+        .filter(|p| p.is_pbgi())
+        .map(|p| metric.value(&p.errors))
+        .filter(|&e| e > 0.0)
+        .min_by(f64::total_cmp);
+    let extensions: Vec<Vec<(f64, f64)>> = BASELINES
+        .iter()
+        .map(|&(b, _)| {
+            let c = baseline_curve(points, b, metric, Clock::Wall)?;
+            let low = c.points().iter().copied().min_by(|a, b| a.1.total_cmp(&b.1))?;
+            let min = lowest_pbgi.filter(|&m| m < low.1)?;
+            let (t, _) = c.time_at(min)?;
+            Some(vec![low, (t, min)])
+        })
+        .map(Option::unwrap_or_default)
+        .collect();
+    xy.extend(extensions.iter().filter_map(|e| e.last().copied()));
     if xy.is_empty() {
         bail!("no point with a positive time and error to plot");
     }
@@ -555,39 +717,45 @@ pub fn svg(points: &[Point], metric: Metric, title: &str) -> anyhow::Result<Stri
             .draw()
             .map_err(|e| err(&e))?;
 
-        let pt: Vec<(f64, f64)> = {
-            let mut v: Vec<&Point> = points.iter().filter(|p| p.is_pt()).collect();
-            v.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
-            v.iter().map(|p| (p.wall_s, metric.value(&p.errors))).filter(|&(t, e)| usable(t, e)).collect()
-        };
-        if !pt.is_empty() {
-            let style = ShapeStyle { color: BLACK.to_rgba(), filled: false, stroke_width: 2 };
+        for (&(baseline, color), extension) in BASELINES.iter().zip(extensions) {
+            let mut own: Vec<&Point> =
+                points.iter().filter(|p| p.is_from(baseline) && usable(p.wall_s, metric.value(&p.errors))).collect();
+            if own.is_empty() {
+                continue;
+            }
+            own.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+            let line: Vec<(f64, f64)> = own.iter().map(|p| (p.wall_s, metric.value(&p.errors))).collect();
+            let name = baseline.words().name;
+            let series = match variants_of(points, baseline).as_slice() {
+                [] => name.to_owned(),
+                v => format!("{name} {}", v.join(", ")),
+            };
+            let style = ShapeStyle { color: color.to_rgba(), filled: false, stroke_width: 2 };
             chart
-                .draw_series(LineSeries::new(pt.clone(), style).point_size(4))
+                .draw_series(LineSeries::new(line, style).point_size(4))
                 .map_err(|e| err(&e))?
-                .label("path tracer (spp sweep)")
+                .label(format!("{series} (spp sweep)"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
-            let spp = points.iter().filter(|p| p.is_pt()).filter(|p| usable(p.wall_s, metric.value(&p.errors)));
             chart
-                .draw_series(spp.map(|p| {
+                .draw_series(own.iter().map(|p| {
                     let at = (p.wall_s, metric.value(&p.errors));
                     EmptyElement::at(at)
-                        + Text::new(format!("{} spp", p.spp), (8, 2), ("sans-serif", 12).into_font().color(&BLACK))
+                        + Text::new(format!("{} spp", p.spp), (8, 2), ("sans-serif", 12).into_font().color(&color))
                 }))
                 .map_err(|e| err(&e))?;
-        }
-        if !extension.is_empty() {
-            let style = ShapeStyle { color: BLACK.mix(0.45), filled: false, stroke_width: 1 };
-            chart
-                .draw_series(LineSeries::new(extension, style))
-                .map_err(|e| err(&e))?
-                .label(format!("path tracer extrapolated (error ∝ t^{})", metric.exponent()))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            if !extension.is_empty() {
+                let style = ShapeStyle { color: color.mix(0.45), filled: false, stroke_width: 1 };
+                chart
+                    .draw_series(LineSeries::new(extension, style))
+                    .map_err(|e| err(&e))?
+                    .label(format!("{} extrapolated (error ∝ t^{})", name, metric.exponent()))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            }
         }
 
         // One series per (variant, R), through its solid angles in time order.
         let mut groups: Vec<(String, Option<u32>)> = Vec::new();
-        for p in points.iter().filter(|p| !p.is_pt()) {
+        for p in points.iter().filter(|p| p.is_pbgi()) {
             let key = (p.method.name().to_owned(), p.resolution);
             if !groups.contains(&key) {
                 groups.push(key);
@@ -597,7 +765,7 @@ pub fn svg(points: &[Point], metric: Metric, title: &str) -> anyhow::Result<Stri
             let color = Palette99::pick(k).to_rgba();
             let mut members: Vec<&Point> = points
                 .iter()
-                .filter(|p| !p.is_pt() && p.method.name() == variant && p.resolution == *resolution)
+                .filter(|p| p.is_pbgi() && p.method.name() == variant && p.resolution == *resolution)
                 .collect();
             members.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
             let line: Vec<(f64, f64)> =
@@ -616,7 +784,7 @@ pub fn svg(points: &[Point], metric: Metric, title: &str) -> anyhow::Result<Stri
         }
         let defaults: Vec<(f64, f64)> = points
             .iter()
-            .filter(|p| p.is_default && !p.is_pt())
+            .filter(|p| p.is_default && p.is_pbgi())
             .map(|p| (p.wall_s, metric.value(&p.errors)))
             .filter(|&(t, e)| usable(t, e))
             .collect();
@@ -639,6 +807,11 @@ pub fn svg(points: &[Point], metric: Metric, title: &str) -> anyhow::Result<Stri
     }
     Ok(text)
 }
+
+/// The baselines in the plot and their colours (black; a slate blue that Palette99, which
+/// colours the PBGI series, does not use).
+const BASELINES: [(Baseline, plotters::style::RGBColor); 2] =
+    [(Baseline::PathTracer, plotters::style::BLACK), (Baseline::Mitsuba, plotters::style::RGBColor(70, 70, 160))];
 
 const LIGHT: [f64; 9] = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0];
 
@@ -698,14 +871,56 @@ pub fn parse_variant(s: &str) -> anyhow::Result<Variant> {
     if label.is_empty() || !label.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
         bail!("--variant {s:?}: the label must be letters, digits, '-', '_' or '.' (it names folders)");
     }
-    if label == "path-tracer" {
-        bail!("--variant {s:?}: `path-tracer` names the path tracer's points");
+    if label == "path-tracer" || label == "mitsuba" {
+        bail!("--variant {s:?}: `{label}` names a baseline's points");
     }
     let flags: Vec<String> = flags.split_whitespace().map(str::to_owned).collect();
     if let Some(f) = flags.iter().find(|f| RESERVED.contains(&f.split('=').next().unwrap_or(f))) {
         bail!("--variant {s:?}: {f} is set by the sweep itself");
     }
     Ok(Variant { label: label.to_owned(), flags })
+}
+
+/// What `scripts/mitsuba_render.py` reports of one render: the JSON object on the last
+/// line of its stdout that holds one (Mitsuba may log lines of its own before it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MitsubaRun {
+    /// The Mitsuba variant it rendered with (`llvm_ad_rgb`, `scalar_rgb`, ...).
+    pub variant: String,
+    pub spp: u32,
+    /// The script's own seconds: scene loading, render (JIT compilation included), EXR.
+    pub seconds: f64,
+    pub size: (u32, u32),
+    /// The line as printed.
+    pub json: String,
+}
+
+pub fn parse_mitsuba_run(stdout: &str) -> anyhow::Result<MitsubaRun> {
+    let line = stdout
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('{'))
+        .context("mitsuba_render.py printed no JSON line")?;
+    let v: serde_json::Value =
+        serde_json::from_str(line).with_context(|| format!("mitsuba_render.py printed {line:?}: not valid JSON"))?;
+    let field = |k: &str| v.get(k).with_context(|| format!("mitsuba_render.py printed no `{k}`: {line}"));
+    let count = |x: &serde_json::Value, k: &str| {
+        x.as_u64().and_then(|n| u32::try_from(n).ok()).with_context(|| format!("mitsuba_render.py: `{k}` is {x}"))
+    };
+    let variant = field("variant")?.as_str().filter(|s| !s.is_empty()).context("mitsuba_render.py: no variant name")?;
+    let seconds = field("seconds")?.as_f64().filter(|s| s.is_finite() && *s >= 0.0);
+    let size = match field("size")?.as_array().map(Vec::as_slice) {
+        Some([w, h]) => (count(w, "size")?, count(h, "size")?),
+        _ => bail!("mitsuba_render.py: `size` is not [width, height]: {line}"),
+    };
+    Ok(MitsubaRun {
+        variant: variant.to_owned(),
+        spp: count(field("spp")?, "spp")?,
+        seconds: seconds.with_context(|| format!("mitsuba_render.py: `seconds` is not a time: {line}"))?,
+        size,
+        json: line.to_owned(),
+    })
 }
 
 /// `a`'s items spread evenly among `b`'s, in order: `a` first, then about every
@@ -839,30 +1054,33 @@ mod tests {
     fn speed_ups_best_and_default() {
         let pts = sample_points();
         let a = analyse(&pts, Metric::MeanRelative);
-        let best = a.best().unwrap();
+        let best = a.pt.best().unwrap();
         assert_eq!(pts[best].max_solid_angle, Some(0.1));
-        let s = a.wall[best].unwrap();
-        assert!((s.factor - 32.0).abs() < 1e-9 && (s.pt_time - 64.0).abs() < 1e-9);
+        let s = a.pt.wall[best].unwrap();
+        assert!((s.factor - 32.0).abs() < 1e-9 && (s.baseline_time - 64.0).abs() < 1e-9);
         assert_eq!(a.default_point(&pts), Some(best));
         let b = pts.iter().position(|p| p.max_solid_angle == Some(0.4)).unwrap();
-        assert!((a.wall[b].unwrap().factor - 16.0).abs() < 1e-9);
+        assert!((a.pt.wall[b].unwrap().factor - 16.0).abs() < 1e-9);
         // The render clock scales both sides by 0.9: the same factors.
-        assert!((a.render[b].unwrap().factor - 16.0).abs() < 1e-9);
-        assert!(a.wall.iter().zip(&pts).all(|(s, p)| s.is_some() != p.is_pt()));
-        assert!((a.pt_exponent.unwrap() + 0.5).abs() < 1e-12);
+        assert!((a.pt.render[b].unwrap().factor - 16.0).abs() < 1e-9);
+        assert!(a.pt.wall.iter().zip(&pts).all(|(s, p)| s.is_some() == p.is_pbgi()));
+        assert!((a.pt.exponent.unwrap() + 0.5).abs() < 1e-12);
+        // No Mitsuba points: no Mitsuba speed-ups, and the report does not show it.
+        assert!(!a.mitsuba.measured && a.mitsuba.wall.iter().all(Option::is_none));
+        assert_eq!(a.shown().len(), 1);
         let summary = a.summary(&pts).join("\n");
         assert!(summary.contains("best (pbgi, σ 0.100 sr, R 16, 1 spp): 32.0×"), "{summary}");
         assert_eq!(settings(&pts[0]), "path-tracer, 1 spp");
         // relMSE = e²: the same times, so the same speed-ups.
         let r = analyse(&pts, Metric::Relmse);
-        assert!((r.wall[b].unwrap().factor - 16.0).abs() < 1e-6);
+        assert!((r.pt.wall[b].unwrap().factor - 16.0).abs() < 1e-6);
     }
 
     #[test]
     fn no_path_tracer_means_no_speed_up() {
-        let pts: Vec<Point> = sample_points().into_iter().filter(|p| !p.is_pt()).collect();
+        let pts: Vec<Point> = sample_points().into_iter().filter(|p| p.is_pbgi()).collect();
         let a = analyse(&pts, Metric::Rmse);
-        assert!(a.best().is_none() && a.wall.iter().all(Option::is_none));
+        assert!(a.pt.best().is_none() && a.pt.wall.iter().all(Option::is_none));
         assert!(a.summary(&pts)[1].contains("no PBGI point"));
     }
 
@@ -875,7 +1093,8 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), pts.len() + 1);
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 19);
+        assert_eq!(columns, 24);
+        assert!(lines[2..].iter().all(|l| l.split(',').count() == columns), "{text}");
         assert!(lines[1].contains("\"--x \"\"a,b\"\"\""));
         assert!(lines[3].starts_with("pbgi,pbgi,0.1,16,1,"), "{}", lines[3]);
         assert!(lines[3].contains(",true,mean_relative,64,32,"), "{}", lines[3]);
@@ -907,6 +1126,118 @@ mod tests {
         assert!(svg(&[], Metric::Rmse, "empty").is_err());
     }
 
+    fn mitsuba() -> Method {
+        Method::Mitsuba { variant: "llvm_ad_rgb".to_owned() }
+    }
+
+    /// sample_points() plus a Mitsuba series four times slower than the path tracer on
+    /// the wall clock (error = 0.5·(t/4)^-½ at t = 4 … 256) whose render seconds are half
+    /// its wall (start-up).
+    fn points_with_mitsuba() -> Vec<Point> {
+        let mut pts = sample_points();
+        for (i, t) in [256.0, 4.0, 64.0, 16.0].into_iter().enumerate() {
+            let mut p = point(mitsuba(), t, 0.5 * f64::powf(t / 4.0, -0.5));
+            p.render_s = 0.5 * t;
+            p.spp = [64, 1, 16, 4][i];
+            pts.insert(2 * i, p);
+        }
+        pts
+    }
+
+    #[test]
+    fn mitsuba_is_a_second_baseline() {
+        let pts = points_with_mitsuba();
+        let a = analyse(&pts, Metric::MeanRelative);
+        // Mitsuba's points leave the path tracer's comparison as it was.
+        let without = analyse(&sample_points(), Metric::MeanRelative);
+        let pbgi_speed_ups = |c: &Comparison| -> Vec<Option<SpeedUp>> {
+            c.wall.iter().zip(&pts).filter(|(_, p)| p.is_pbgi()).map(|(s, _)| *s).collect()
+        };
+        assert_eq!(pbgi_speed_ups(&a.pt), without.pt.wall.iter().copied().flatten().map(Some).collect::<Vec<_>>());
+        // σ 0.1 (error 0.0625, 2 s wall, 1.8 s render): Mitsuba needs 256 s wall (128×),
+        // 128 s render (71.1×).
+        let best = a.mitsuba.best().unwrap();
+        assert_eq!(pts[best].max_solid_angle, Some(0.1));
+        let (w, r) = (a.mitsuba.wall[best].unwrap(), a.mitsuba.render[best].unwrap());
+        assert!((w.baseline_time - 256.0).abs() < 1e-9 && (w.factor - 128.0).abs() < 1e-9, "{w:?}");
+        assert!((r.baseline_time - 128.0).abs() < 1e-9 && (r.factor - 128.0 / 1.8).abs() < 1e-9, "{r:?}");
+        assert_eq!(w.basis, Basis::Interpolated);
+        // σ 0.4 (error 0.125): 64 s, between Mitsuba's 16 and 64 spp.
+        let b = pts.iter().position(|p| p.max_solid_angle == Some(0.4)).unwrap();
+        assert!((a.mitsuba.wall[b].unwrap().factor - 64.0).abs() < 1e-9);
+        assert!(a.mitsuba.wall.iter().zip(&pts).all(|(s, p)| s.is_some() == p.is_pbgi()));
+        assert!(a.mitsuba.measured && (a.mitsuba.exponent.unwrap() + 0.5).abs() < 1e-12);
+
+        let summary = a.summary(&pts).join("\n");
+        assert!(summary.contains("Equal-error speed-up of PBGI over path tracing (mean relative error):"), "{summary}");
+        assert!(summary.contains("over Mitsuba 3 (llvm_ad_rgb; mean relative error):"), "{summary}");
+        assert!(
+            summary.contains("best (pbgi, σ 0.100 sr, R 16, 1 spp): 128× wall clock (2.00 s against Mitsuba's 256 s")
+        );
+        assert!(summary.contains("render-only 71.1×"), "{summary}");
+        assert_eq!(summary.matches("- default settings (pbgi, σ 0.100 sr").count(), 2, "{summary}");
+
+        let text = csv(&pts, &a);
+        let line = text.lines().nth(1 + best).unwrap();
+        assert!(line.ends_with(",256,128,128,71.11111111111111,interpolated"), "{line}");
+        let m = text.lines().nth(1).unwrap();
+        assert!(m.starts_with("mitsuba,llvm_ad_rgb,,,64,") && m.ends_with(",,,,,,,,,,,"), "{m}");
+    }
+
+    #[test]
+    fn markdown_and_plot_show_mitsuba() {
+        let mut pts = points_with_mitsuba();
+        pts.push(point(pbgi(), 0.5, 0.01)); // below every baseline's error
+        let a = analyse(&pts, Metric::MeanRelative);
+        let md = markdown(&pts, &a, &[]);
+        let header = md.lines().find(|l| l.starts_with("| method")).unwrap();
+        assert!(
+            header.contains("| speed-up over PT (wall) |") && header.contains("| speed-up over Mitsuba (render) |")
+        );
+        let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| method")).collect();
+        assert_eq!(rows.len(), pts.len());
+        assert!(md.lines().filter(|l| l.starts_with('|')).all(|l| l.matches('|').count() == 16), "{md}");
+        assert!(rows[..4].iter().all(|r| r.starts_with("| path-tracer |")));
+        let spp: Vec<&str> = rows[4..8].iter().map(|r| r.split('|').nth(4).unwrap_or("").trim()).collect();
+        assert!(rows[4..8].iter().all(|r| r.starts_with("| mitsuba (llvm_ad_rgb) |")), "{md}");
+        assert_eq!(spp, ["1", "4", "16", "64"]);
+        assert!(rows[4..8].iter().all(|r| r.ends_with("|  |  |  |  |  |  |")), "{md}");
+        assert!(md.contains("† beyond the baseline's measured errors"), "{md}");
+
+        let text = svg(&pts, Metric::MeanRelative, "test").unwrap();
+        for label in ["path tracer (spp sweep)", "Mitsuba llvm_ad_rgb (spp sweep)", "Mitsuba extrapolated"] {
+            assert!(text.contains(label), "{label} missing");
+        }
+    }
+
+    #[test]
+    fn mitsuba_script_output() {
+        let log = "2025-01-01 INFO  main  [xml.cpp] Loading scene\n";
+        let json = r#"{"variant": "llvm_ad_rgb", "spp": 16, "seed": 3, "seconds": 1.25, "size": [512, 384]}"#;
+        let run = parse_mitsuba_run(&format!("{log}{json}\n\n")).unwrap();
+        let expected = MitsubaRun {
+            variant: "llvm_ad_rgb".to_owned(),
+            spp: 16,
+            seconds: 1.25,
+            size: (512, 384),
+            json: json.to_owned(),
+        };
+        assert_eq!(run, expected);
+        for (bad, why) in [
+            ("", "no JSON line"),
+            ("{not json", "not valid JSON"),
+            (r#"{"spp": 16, "seconds": 1, "size": [1, 1]}"#, "no `variant`"),
+            (r#"{"variant": "", "spp": 16, "seconds": 1, "size": [1, 1]}"#, "no variant name"),
+            (r#"{"variant": "v", "spp": -1, "seconds": 1, "size": [1, 1]}"#, "`spp` is -1"),
+            (r#"{"variant": "v", "spp": 1, "seconds": -1, "size": [1, 1]}"#, "`seconds` is not a time"),
+            (r#"{"variant": "v", "spp": 1, "seconds": 1, "size": [1]}"#, "`size` is not"),
+            (r#"{"variant": "v", "spp": 1, "seconds": 1, "size": [1, 1.5]}"#, "`size` is 1.5"),
+        ] {
+            let e = format!("{:#}", parse_mitsuba_run(bad).unwrap_err());
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+    }
+
     #[test]
     fn parsing() {
         assert_eq!(parse_list::<f64>("0.4, 0.2,0.1", "--x").unwrap(), vec![0.4, 0.2, 0.1]);
@@ -924,6 +1255,7 @@ mod tests {
         assert!(parse_variant("x:--resolution 8").is_err());
         assert!(parse_variant("x:--spp=8").is_err());
         assert!(parse_variant("path-tracer:").is_err());
+        assert!(parse_variant("mitsuba:--x").is_err());
         assert_eq!("mean-relative".parse::<Metric>().unwrap(), Metric::MeanRelative);
         assert!("psnr".parse::<Metric>().is_err());
     }

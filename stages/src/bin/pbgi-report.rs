@@ -6,26 +6,40 @@
 //! `OUT/report.svg` (log-log error against time) and prints the equal-error speed-up of
 //! PBGI over path tracing (`pbgi_stages::report` says how it is computed).
 //!
+//! `--mitsuba PYTHON` (a Python that can `import mitsuba`, e.g. `.venv-mitsuba/bin/python`)
+//! adds Mitsuba 3 as a second baseline, swept over `--mitsuba-spp`: the shot is exported
+//! with the sibling `pbgi-export --mitsuba` from `--scene` (default: the scene.toml the
+//! bake was made from, as DIR/scene.pbgi records it) at the report's size and
+//! `--max-depth`, then rendered by `scripts/mitsuba_render.py` (built into this binary and
+//! written to OUT/runs). One untimed render at 1 spp first checks that Mitsuba works and
+//! picks its variant (llvm_ad_rgb where it runs, else scalar_rgb), which the timed renders
+//! then name, so that they skip the script's variant probe. When PYTHON cannot import
+//! Mitsuba the report fails there, before it renders or writes anything else.
+//!
 //! Time is the wall clock of the whole child process (start, archive loading, render,
-//! EXR/PNG writing), the same for both methods; the render-only seconds from each
-//! renderer's own JSON are recorded beside it. Progress goes to stderr, the table to
-//! stdout.
+//! EXR/PNG writing), the same for every method (for Mitsuba: Python start-up, import, JIT
+//! compilation included); the render-only seconds from each renderer's own JSON (the
+//! script's JSON line for Mitsuba) are recorded beside it. Progress goes to stderr, the
+//! table to stdout.
 
 use anyhow::{Context, bail};
 use clap::Parser;
 use pbgi::metrics;
-use pbgi_formats::image_io;
 use pbgi_formats::scene_archive::SceneArchive;
 use pbgi_formats::shots::{PixelFilter, ShotDesc, ShotsDesc};
+use pbgi_formats::{fingerprint, image_io};
 use pbgi_stages::cli::{self, CommonArgs, Ui};
-use pbgi_stages::report::{self, Errors, Method, Metric, Point, Variant};
+use pbgi_stages::report::{self, Errors, Method, Metric, MitsubaRun, Point, Variant};
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode};
+use std::process::{Command, ExitCode, Output};
 use std::time::Instant;
 
 const STAGE: &str = "pbgi-report";
 
-/// Error against run time: gather's quality sweep and the path tracer's spp sweep.
+/// The Mitsuba renderer script, written to OUT/runs when Mitsuba is timed.
+const MITSUBA_SCRIPT: &str = include_str!("../../../scripts/mitsuba_render.py");
+
+/// Error against run time: gather's quality sweep, the path tracer's (and Mitsuba's) spp sweep.
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Args {
@@ -65,6 +79,18 @@ struct Args {
     /// where its error meets gather's default, so the speed-up is interpolated, not extrapolated].
     #[arg(long, value_name = "N,...")]
     pt_spp: Option<String>,
+    /// Also time Mitsuba 3 with this Python (one that can `import mitsuba`, e.g.
+    /// .venv-mitsuba/bin/python; install with `PYTHON -m pip install mitsuba numpy`).
+    #[arg(long, value_name = "PYTHON")]
+    mitsuba: Option<PathBuf>,
+    /// Mitsuba's samples per pixel, comma-separated [default: 1,4,16,64,256,1024; 1,4,16
+    /// with --quick].
+    #[arg(long, value_name = "N,...", requires = "mitsuba")]
+    mitsuba_spp: Option<String>,
+    /// The scene description Mitsuba renders [default: the scene.toml DIR/scene.pbgi was
+    /// baked from, as recorded there].
+    #[arg(long, value_name = "scene.toml", requires = "mitsuba")]
+    scene: Option<PathBuf>,
     /// A gather flag set swept over the whole grid, `LABEL:--flag value ...` (split at
     /// white space; repeatable) [default: `pbgi:`, gather as it is].
     #[arg(long = "variant", value_name = "LABEL:FLAGS")]
@@ -72,14 +98,15 @@ struct Args {
     /// Render at this size instead of the shot's (keeps its field of view).
     #[arg(long, value_name = "W,H")]
     size: Option<String>,
-    /// A small smoke sweep: σ 0.4,0.1 × R 8,16, path tracer 1,4,16 spp, 128×128 unless
-    /// --size, reference 256 spp unless --ref-spp (explicit lists still win).
+    /// A small smoke sweep: σ 0.4,0.1 × R 8,16, path tracer (and Mitsuba) 1,4,16 spp,
+    /// 128×128 unless --size, reference 256 spp unless --ref-spp (explicit lists still win).
     #[arg(long)]
     quick: bool,
     /// Error measure of the speed-up and the plot.
     #[arg(long, default_value = "mean_relative", value_name = "mean_relative|rmse|relmse")]
     metric: String,
-    /// First seed of the path tracer's runs (one more per run; the reference uses 1).
+    /// First seed of the path tracer's and Mitsuba's runs (one more per run; the reference
+    /// uses 1).
     #[arg(long, default_value_t = 1000)]
     seed: u64,
     /// Run every point this many times and keep its fastest (noisy machines).
@@ -103,6 +130,8 @@ struct Plan {
     resolutions: Vec<u32>,
     gather_spp: Vec<u32>,
     pt_spp: Vec<u32>,
+    /// Empty without --mitsuba.
+    mitsuba_spp: Vec<u32>,
     variants: Vec<Variant>,
     size: (u32, u32),
     ref_spp: u32,
@@ -124,6 +153,10 @@ fn plan(args: &Args, shot: &ShotDesc) -> anyhow::Result<Plan> {
     let shot_spp = shot.spp.to_string();
     let gather_spp = list_u(&args.gather_spp, "--gather-spp", &shot_spp, &shot_spp)?;
     let pt_spp = list_u(&args.pt_spp, "--pt-spp", "1,4,16,64,256,1024", "1,4,16")?;
+    let mitsuba_spp = match args.mitsuba {
+        Some(_) => list_u(&args.mitsuba_spp, "--mitsuba-spp", "1,4,16,64,256,1024", "1,4,16")?,
+        None => Vec::new(),
+    };
     let mut variants = args.variants.iter().map(|v| report::parse_variant(v)).collect::<anyhow::Result<Vec<_>>>()?;
     if variants.is_empty() {
         variants.push(Variant { label: "pbgi".to_owned(), flags: Vec::new() });
@@ -139,17 +172,24 @@ fn plan(args: &Args, shot: &ShotDesc) -> anyhow::Result<Plan> {
         None => (shot.width, shot.height),
     };
     let ref_spp = args.ref_spp.unwrap_or(if args.quick { 256 } else { 4096 });
-    Ok(Plan { solid_angles, resolutions, gather_spp, pt_spp, variants, size, ref_spp, metric: args.metric.parse()? })
+    Ok(Plan {
+        solid_angles,
+        resolutions,
+        gather_spp,
+        pt_spp,
+        mitsuba_spp,
+        variants,
+        size,
+        ref_spp,
+        metric: args.metric.parse()?,
+    })
 }
 
 /// A shots file holding only `shot`, at `size`: both renderers read it, so gather (which
 /// has no size flag) and the path tracer render the same pixels.
 fn shots_toml(shot: &ShotDesc, (w, h): (u32, u32)) -> String {
     let v = |x: glam::Vec3| format!("[{:?}, {:?}, {:?}]", x.x, x.y, x.z);
-    let filter = match shot.filter {
-        PixelFilter::Box => "box",
-        PixelFilter::Gaussian => "gaussian",
-    };
+    let filter = filter_name(shot.filter);
     format!(
         "# Written by pbgi-report: shot `{}` at {w}x{h}.\n[[shot]]\nname = \"{}\"\neye = {}\ntarget = {}\nup = {}\n\
          fov = {:?}\nwidth = {w}\nheight = {h}\nspp = {}\nfilter = \"{filter}\"\n",
@@ -163,6 +203,14 @@ fn shots_toml(shot: &ShotDesc, (w, h): (u32, u32)) -> String {
     )
 }
 
+/// The pixel filter as shots.toml names it.
+fn filter_name(filter: PixelFilter) -> &'static str {
+    match filter {
+        PixelFilter::Box => "box",
+        PixelFilter::Gaussian => "gaussian",
+    }
+}
+
 /// A sibling binary of this one (target/release/NAME).
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot locate this executable")?;
@@ -174,21 +222,44 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// Runs a child to completion; returns its wall-clock seconds.
-fn run_child(ui: &Ui, program: &Path, args: &[String]) -> anyhow::Result<f64> {
+/// A child run to completion, whatever its exit status.
+struct Finished {
+    /// The command line, for messages.
+    line: String,
+    wall_s: f64,
+    out: Output,
+}
+
+impl Finished {
+    /// The last lines of its stderr.
+    fn stderr_tail(&self, lines: usize) -> String {
+        let stderr = String::from_utf8_lossy(&self.out.stderr);
+        let tail: Vec<&str> = stderr.lines().rev().take(lines).collect::<Vec<_>>().into_iter().rev().collect();
+        tail.join("\n")
+    }
+
+    /// Itself when it succeeded; else an error with its command line and stderr.
+    fn success(self) -> anyhow::Result<Finished> {
+        if !self.out.status.success() {
+            bail!("`{}` failed ({}):\n{}", self.line, self.out.status, self.stderr_tail(8));
+        }
+        Ok(self)
+    }
+}
+
+fn spawn(ui: &Ui, program: &Path, args: &[String]) -> anyhow::Result<Finished> {
     let line = format!("{} {}", program.display(), args.join(" "));
     if ui.verbose > 1 {
         eprintln!("{STAGE}: $ {line}");
     }
     let started = Instant::now();
     let out = Command::new(program).args(args).output().with_context(|| format!("cannot run {}", program.display()))?;
-    let wall = started.elapsed().as_secs_f64();
-    if !out.status.success() {
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        let tail: Vec<&str> = stderr.lines().rev().take(8).collect::<Vec<_>>().into_iter().rev().collect();
-        bail!("`{line}` failed ({}):\n{}", out.status, tail.join("\n"));
-    }
-    Ok(wall)
+    Ok(Finished { line, wall_s: started.elapsed().as_secs_f64(), out })
+}
+
+/// Runs a child to completion; fails unless it succeeds.
+fn run_child(ui: &Ui, program: &Path, args: &[String]) -> anyhow::Result<Finished> {
+    spawn(ui, program, args)?.success()
 }
 
 fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
@@ -296,7 +367,7 @@ fn ensure_reference(cx: &Sweep, plan: &Plan, out: &Path) -> anyhow::Result<Refer
                         "1".to_owned(),
                     ]);
                     a.extend(["-o".to_owned(), out.display().to_string(), "--name".to_owned(), name]);
-                    let wall = run_child(cx.ui, &sibling("pbgi-reference")?, &a)?;
+                    let wall = run_child(cx.ui, &sibling("pbgi-reference")?, &a)?.wall_s;
                     cx.ui.info(format!("reference rendered in {wall:.1} s"));
                     let note = reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp)
                         .map_err(|e| anyhow::anyhow!("the reference just rendered does not fit: {e}"))?;
@@ -337,15 +408,166 @@ fn remove_images(ui: &Ui, files: &[PathBuf]) {
     }
 }
 
+/// Mitsuba 3, ready to render the shot: the exported scene, the script, the variant.
+struct Mitsuba {
+    python: PathBuf,
+    script: PathBuf,
+    xml: PathBuf,
+    /// The scene.toml it was exported from.
+    scene: PathBuf,
+    /// The variant the untimed first render chose; the timed ones name it.
+    variant: String,
+    /// What the export could not carry over (pbgi-export's warnings).
+    export_warnings: Vec<String>,
+}
+
+impl Mitsuba {
+    /// `SCRIPT XML OUT.exr --spp N --seed S [--variant V]`.
+    fn args(&self, exr: &Path, spp: u32, seed: u64, variant: Option<&str>) -> Vec<String> {
+        let mut a = vec![self.script.display().to_string(), self.xml.display().to_string(), exr.display().to_string()];
+        a.extend(["--spp".to_owned(), spp.to_string(), "--seed".to_owned(), seed.to_string()]);
+        if let Some(v) = variant {
+            a.extend(["--variant".to_owned(), v.to_owned()]);
+        }
+        a
+    }
+
+    /// Runs the script; its process's wall clock and its report.
+    fn render(&self, ui: &Ui, args: &[String], spp: u32, size: (u32, u32)) -> anyhow::Result<(f64, MitsubaRun)> {
+        let f = spawn(ui, &self.python, args).with_context(|| {
+            format!(
+                "--mitsuba {}: cannot start that Python (make one: python3 -m venv .venv-mitsuba && \
+                 .venv-mitsuba/bin/pip install mitsuba numpy)",
+                self.python.display()
+            )
+        })?;
+        if f.out.status.code() == Some(2) {
+            bail!(
+                "--mitsuba {}: that Python cannot import mitsuba ({}); install it with \
+                 `.venv-mitsuba/bin/pip install mitsuba numpy` (or `{} -m pip install mitsuba numpy`), \
+                 or leave out --mitsuba",
+                self.python.display(),
+                f.stderr_tail(1),
+                self.python.display()
+            );
+        }
+        let f = f.success()?;
+        let stdout = String::from_utf8_lossy(&f.out.stdout);
+        let run = report::parse_mitsuba_run(&stdout).with_context(|| format!("`{}`", f.line))?;
+        if run.spp != spp || run.size != size {
+            bail!(
+                "`{}` rendered {}x{} at {} spp, not {}x{} at {spp}",
+                f.line,
+                run.size.0,
+                run.size.1,
+                run.spp,
+                size.0,
+                size.1
+            );
+        }
+        Ok((f.wall_s, run))
+    }
+}
+
+/// The scene.toml Mitsuba renders: --scene, else the one `scene` (DIR/scene.pbgi) was
+/// baked from. Warns when its contents are not what the bake read.
+fn mitsuba_scene(ui: &Ui, args: &Args, scene: &SceneArchive) -> anyhow::Result<PathBuf> {
+    let record = scene.archive.provenance().input("scene.toml");
+    let bake = args.dir.join("scene.pbgi");
+    let path = match (&args.scene, record) {
+        (Some(p), _) => p.clone(),
+        (None, Some(r)) => PathBuf::from(&r.path),
+        (None, None) => bail!("{} records no scene.toml: name the scene Mitsuba renders with --scene", bake.display()),
+    };
+    let bytes = std::fs::read(&path).with_context(|| match args.scene {
+        Some(_) => format!("cannot read --scene {}", path.display()),
+        None => format!(
+            "cannot read {}, the scene {} was baked from (relative to where surfelize ran): name it with --scene",
+            path.display(),
+            bake.display()
+        ),
+    })?;
+    if let Some(r) = record
+        && fingerprint::of_bytes(&bytes).0 != r.fingerprint
+    {
+        ui.warn(format!(
+            "{} is not the scene.toml {} was baked from ({}): Mitsuba renders another scene than gather",
+            path.display(),
+            bake.display(),
+            r.path
+        ));
+    }
+    Ok(path)
+}
+
+/// Exports the shot for Mitsuba into OUT/runs/mitsuba-scene and renders it once, untimed, at
+/// 1 spp: that checks that the Python imports Mitsuba (before anything else is rendered)
+/// and picks the variant.
+fn prepare_mitsuba(cx: &Sweep, plan: &Plan, python: &Path, scene: PathBuf) -> anyhow::Result<Mitsuba> {
+    // Not runs/mitsuba: beside the script, a folder of that name would be imported as
+    // the package by a Python without Mitsuba.
+    let dir = cx.runs.join("mitsuba-scene");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let script = cx.runs.join("mitsuba_render.py");
+    cli::write_text_atomic(&script, MITSUBA_SCRIPT)?;
+    let xml = dir.join(format!("{}.xml", cx.shot));
+    let (w, h) = plan.size;
+    let export = [
+        "--mitsuba".to_owned(),
+        scene.display().to_string(),
+        "--shots".to_owned(),
+        cx.shots.display().to_string(),
+        "--shot".to_owned(),
+        cx.shot.clone(),
+        "-o".to_owned(),
+        xml.display().to_string(),
+        "--size".to_owned(),
+        format!("{w},{h}"),
+        "--max-depth".to_owned(),
+        cx.args.max_depth.to_string(),
+    ];
+    let f = run_child(cx.ui, &sibling("pbgi-export")?, &export)?;
+    let xml_prefix = format!("{}: ", xml.display());
+    let export_warnings: Vec<String> = String::from_utf8_lossy(&f.out.stderr)
+        .lines()
+        .filter_map(|l| l.split_once(": warning: ").map(|(_, w)| w.strip_prefix(&xml_prefix).unwrap_or(w).to_owned()))
+        .collect();
+    for w in &export_warnings {
+        cx.ui.warn(format!("Mitsuba export: {w}"));
+    }
+    if let Some(n) = cx.args.common.threads {
+        // mitsuba_render.py has no thread limit: drjit.set_thread_count(1) (or one CPU)
+        // hangs Mitsuba 3.9's EXR writing.
+        cx.ui.warn(format!("--threads {n} does not reach Mitsuba, which renders on every core"));
+    }
+    let mut m = Mitsuba { python: python.to_owned(), script, xml, scene, variant: String::new(), export_warnings };
+    let exr = cx.runs.join("mitsuba-check.exr");
+    let (wall, run) = m.render(cx.ui, &m.args(&exr, 1, cx.args.seed, None), 1, plan.size)?;
+    remove_images(cx.ui, &[exr]);
+    cx.ui.info(format!("Mitsuba {} works ({wall:.1} s for the check at 1 spp)", run.variant));
+    m.variant = run.variant;
+    Ok(m)
+}
+
 /// One point of the sweep.
 enum Job {
     PathTracer { spp: u32, seed: u64 },
+    Mitsuba { spp: u32, seed: u64 },
     Gather { variant: usize, s: f64, r: u32, spp: u32 },
 }
 
 struct Tools {
     gather: PathBuf,
     tracer: PathBuf,
+    mitsuba: Option<Mitsuba>,
+}
+
+/// How a point runs and where its render-only seconds come from.
+enum Runner<'a> {
+    /// A stage binary; the seconds are a number in the JSON file it wrote.
+    Stage { program: &'a Path, json: PathBuf, keys: &'static [&'static str] },
+    /// mitsuba_render.py; the seconds are in the JSON line it prints (kept in `json`).
+    Mitsuba { mitsuba: &'a Mitsuba, json: PathBuf, spp: u32 },
 }
 
 /// Runs one point `--repeat` times (the fastest run's times count; the images of the
@@ -358,7 +580,7 @@ fn measure(
     job: &Job,
     is_default: &dyn Fn(f64, u32, u32) -> bool,
 ) -> anyhow::Result<Point> {
-    let (program, args, exr, json, json_keys, images) = match *job {
+    let (runner, args, exr, images) = match *job {
         Job::PathTracer { spp, seed } => {
             let name = format!("path-tracer-spp{spp}");
             let mut a = cx.base();
@@ -366,7 +588,15 @@ fn measure(
             a.extend(["--max-depth".to_owned(), cx.args.max_depth.to_string(), "--seed".to_owned(), seed.to_string()]);
             a.extend(["-o".to_owned(), cx.runs.display().to_string(), "--name".to_owned(), name.clone()]);
             let exr = cx.runs.join(format!("{name}.exr"));
-            (&tools.tracer, a, exr.clone(), cx.runs.join(format!("{name}.json")), &["seconds"][..], vec![exr])
+            let json = cx.runs.join(format!("{name}.json"));
+            (Runner::Stage { program: &tools.tracer, json, keys: &["seconds"] }, a, exr.clone(), vec![exr])
+        }
+        Job::Mitsuba { spp, seed } => {
+            let mitsuba = tools.mitsuba.as_ref().context("a Mitsuba point without --mitsuba")?;
+            let exr = cx.runs.join(format!("mitsuba-spp{spp}.exr"));
+            let a = mitsuba.args(&exr, spp, seed, Some(&mitsuba.variant));
+            let json = cx.runs.join(format!("mitsuba-spp{spp}.json"));
+            (Runner::Mitsuba { mitsuba, json, spp }, a, exr.clone(), vec![exr])
         }
         Job::Gather { variant, s, r, spp } => {
             let v = &plan.variants[variant];
@@ -379,31 +609,51 @@ fn measure(
             let exr = dir.join(format!("{}.exr", cx.shot));
             let png = dir.join(format!("{}.png", cx.shot));
             let json = dir.join(format!("{}.stats.json", cx.shot));
-            (&tools.gather, a, exr.clone(), json, &["seconds", "render"][..], vec![exr, png])
+            (
+                Runner::Stage { program: &tools.gather, json, keys: &["seconds", "render"] },
+                a,
+                exr.clone(),
+                vec![exr, png],
+            )
         }
     };
     let (mut wall_s, mut render_s) = (f64::INFINITY, f64::INFINITY);
+    let mut mitsuba_variant = String::new();
     for _ in 0..cx.args.repeat.max(1) {
-        wall_s = wall_s.min(run_child(cx.ui, program, &args)?);
-        render_s = render_s.min(json_f64(&read_json(&json)?, &json, json_keys)?);
+        let (wall, render) = match &runner {
+            Runner::Stage { program, json, keys } => {
+                let wall = run_child(cx.ui, program, &args)?.wall_s;
+                (wall, json_f64(&read_json(json)?, json, keys)?)
+            }
+            Runner::Mitsuba { mitsuba, json, spp } => {
+                let (wall, run) = mitsuba.render(cx.ui, &args, *spp, plan.size)?;
+                cli::write_text_atomic(json, &format!("{}\n", run.json))?;
+                mitsuba_variant = run.variant;
+                (wall, run.seconds)
+            }
+        };
+        wall_s = wall_s.min(wall);
+        render_s = render_s.min(render);
     }
     let errors = errors_of(&exr, reference)?;
     if !cx.args.keep_images {
         remove_images(cx.ui, &images);
     }
+    let baseline = |method: Method, spp: u32, seed: u64| Point {
+        method,
+        max_solid_angle: None,
+        resolution: None,
+        spp,
+        seed,
+        flags: String::new(),
+        wall_s,
+        render_s,
+        errors,
+        is_default: false,
+    };
     Ok(match *job {
-        Job::PathTracer { spp, seed } => Point {
-            method: Method::PathTracer,
-            max_solid_angle: None,
-            resolution: None,
-            spp,
-            seed,
-            flags: String::new(),
-            wall_s,
-            render_s,
-            errors,
-            is_default: false,
-        },
+        Job::PathTracer { spp, seed } => baseline(Method::PathTracer, spp, seed),
+        Job::Mitsuba { spp, seed } => baseline(Method::Mitsuba { variant: mitsuba_variant }, spp, seed),
         Job::Gather { variant, s, r, spp } => Point {
             method: Method::Pbgi { variant: plan.variants[variant].label.clone() },
             max_solid_angle: Some(s),
@@ -432,7 +682,9 @@ fn body(args: Args) -> anyhow::Result<()> {
     let (gather, tracer) = (sibling("gather")?, sibling("pbgi-reference")?);
     // The scene's own gather settings: the sweep's "default" point.
     let scene_path = args.dir.join("scene.pbgi");
-    let defaults = SceneArchive::open(&scene_path, &pbgi_formats::OpenOptions::default())?.gather.params;
+    let scene = SceneArchive::open(&scene_path, &pbgi_formats::OpenOptions::default())?;
+    let defaults = scene.gather.params;
+    let mitsuba_scene = args.mitsuba.as_ref().map(|_| mitsuba_scene(&ui, &args, &scene)).transpose()?;
 
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
     let runs = out.join("runs");
@@ -449,6 +701,13 @@ fn body(args: Args) -> anyhow::Result<()> {
         common.extend(["--threads".to_owned(), n.to_string()]);
     }
     let cx = Sweep { ui: &ui, args: &args, shots: shots_path, shot: shot.name.clone(), runs, common };
+    // Mitsuba first: a Python without it fails the report before the reference renders.
+    let mitsuba = args
+        .mitsuba
+        .as_deref()
+        .zip(mitsuba_scene)
+        .map(|(python, scene)| prepare_mitsuba(&cx, &plan, python, scene))
+        .transpose()?;
     let reference = ensure_reference(&cx, &plan, &out)?;
     ui.info(format!("reference: {}", reference.note));
 
@@ -471,13 +730,15 @@ fn body(args: Args) -> anyhow::Result<()> {
             grid.push((vi, f64::from(defaults.max_solid_angle), defaults.resolution as u32, shot.spp));
         }
     }
-    // The path tracer's runs spread evenly among gather's, so that a change in the
-    // machine's load shifts both methods alike.
+    // The baselines' runs (the path tracer's and Mitsuba's alternating) spread evenly
+    // among gather's, so that a change in the machine's load shifts every method alike.
     let pt_jobs: Vec<Job> =
         plan.pt_spp.iter().enumerate().map(|(i, &spp)| Job::PathTracer { spp, seed: args.seed + i as u64 }).collect();
+    let mitsuba_jobs: Vec<Job> =
+        plan.mitsuba_spp.iter().enumerate().map(|(i, &spp)| Job::Mitsuba { spp, seed: args.seed + i as u64 }).collect();
     let gather_jobs: Vec<Job> = grid.iter().map(|&(variant, s, r, spp)| Job::Gather { variant, s, r, spp }).collect();
-    let jobs = report::interleave(pt_jobs, gather_jobs);
-    let (tools, total) = (Tools { gather, tracer }, jobs.len());
+    let jobs = report::interleave(report::interleave(pt_jobs, mitsuba_jobs), gather_jobs);
+    let (tools, total) = (Tools { gather, tracer, mitsuba }, jobs.len());
     let mut points: Vec<Point> = Vec::new();
     let started = Instant::now();
     for job in &jobs {
@@ -498,7 +759,7 @@ fn body(args: Args) -> anyhow::Result<()> {
 
     let analysis = report::analyse(&points, plan.metric);
     let (w, h) = plan.size;
-    let context = vec![
+    let mut context = vec![
         format!("Scene `{}`, shot `{}` at {w}x{h}; reference {}.", args.dir.display(), shot.name, reference.note),
         format!(
             "gather: {} (the scene's defaults σ {} sr, R {}). Path tracer: pbgi-reference, max_depth {}, seeds {}+.",
@@ -522,10 +783,30 @@ fn body(args: Args) -> anyhow::Result<()> {
             args.common.threads.unwrap_or_else(rayon::current_num_threads),
             args.repeat
         ),
-        "Equal-error speed-up: the path tracer's time to the same error, interpolated log-log between its points \
-         (extrapolated along error ∝ t^-½, or t^-1 for relMSE, outside them), over the PBGI time."
-            .to_owned(),
     ];
+    if let Some(m) = &tools.mitsuba {
+        let filter = filter_name(shot.filter);
+        let warnings = match m.export_warnings.as_slice() {
+            [] => "it maps exactly".to_owned(),
+            w => format!("not exactly: {}", w.join("; ")),
+        };
+        context.push(format!(
+            "Mitsuba 3: {} through scripts/mitsuba_render.py, the scene exported by pbgi-export from {} (path \
+             integrator, max_depth {}, {filter} filter; {warnings}), seeds {}+. Its wall clock includes Python start-up, \
+             importing Mitsuba and compiling its kernels (Dr.Jit keeps them on disk, so a repeated run may skip that); \
+             render = the script's seconds (scene loading, render, EXR writing).{}",
+            m.variant,
+            m.scene.display(),
+            args.max_depth,
+            args.seed,
+            if args.common.threads.is_some() { " It ignores --threads: it renders on every core." } else { "" }
+        ));
+    }
+    context.push(format!(
+        "Equal-error speed-up: {} time to the same error, interpolated log-log between its points (extrapolated \
+         along error ∝ t^-½, or t^-1 for relMSE, outside them), over the PBGI time.",
+        if tools.mitsuba.is_some() { "each baseline's (the path tracer's, Mitsuba's)" } else { "the path tracer's" }
+    ));
     let md = report::markdown(&points, &analysis, &context);
     let title = format!("{} / {}: {} against time ({w}x{h})", args.dir.display(), shot.name, plan.metric.label());
     let svg = report::svg(&points, plan.metric, &title)?;
