@@ -10,9 +10,10 @@ OUT ?= out/$(SCENE)
 BIN ?= target/release
 CARGO ?= cargo
 
-STAGES := surfelize bake-direct build-tree gather pbgi-dump pbgi-reference pbgi-compare pbgi-report
+STAGES := surfelize bake-direct build-tree gather pbgi-dump pbgi-reference pbgi-compare pbgi-report pbgi-export
 STAGE_BINS := $(addprefix $(BIN)/,$(STAGES))
-RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') \
+# pbgi-report embeds scripts/mitsuba_render.py.
+RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') scripts/mitsuba_render.py \
 	Cargo.toml formats/Cargo.toml stages/Cargo.toml $(wildcard Cargo.lock)
 
 .DELETE_ON_ERROR:
@@ -69,16 +70,21 @@ reference: $(foreach s,$(SHOT),$(OUT)/$(s).ref.exr)
 # the path tracer's spp sweep on one shot (SHOT=, else the first), against the shot's
 # reference rendered at REPORT_REF_SPP (the reference rule above, raised for the report;
 # pbgi-report renders its own in $(OUT)/report when an older one has fewer samples).
+# Mitsuba 3 is timed too when REPORT_MITSUBA names a Python with it: PBGI_MITSUBA_PYTHON,
+# else .venv-mitsuba/bin/python where it exists (REPORT_MITSUBA= leaves Mitsuba out).
 # REPORT_FLAGS passes more, e.g. REPORT_FLAGS=--quick or
 # REPORT_FLAGS="--variant 'pbgi:' --variant 'factorized:--factorized'".
 REPORT_REF_SPP ?= 4096
 REPORT_SHOT = $(firstword $(SHOT))
+REPORT_MITSUBA ?= $(or $(PBGI_MITSUBA_PYTHON),$(wildcard .venv-mitsuba/bin/python))
 REPORT_FLAGS ?=
 .PHONY: report
 report: REF_SPP = $(REPORT_REF_SPP)
-report: $(OUT)/tree.pbgi $(OUT)/$(REPORT_SHOT).ref.exr $(BIN)/pbgi-report $(BIN)/gather $(BIN)/pbgi-reference
+report: $(OUT)/tree.pbgi $(OUT)/$(REPORT_SHOT).ref.exr $(BIN)/pbgi-report $(BIN)/gather $(BIN)/pbgi-reference \
+		$(BIN)/pbgi-export
 	$(BIN)/pbgi-report $(OUT) --shots $(SHOTS_FILE) --shot $(REPORT_SHOT) --reference $(OUT)/$(REPORT_SHOT).ref.exr \
-		--ref-spp $(REPORT_REF_SPP) --max-depth $(REF_DEPTH) -o $(OUT)/report $(REPORT_FLAGS)
+		--ref-spp $(REPORT_REF_SPP) --max-depth $(REF_DEPTH) -o $(OUT)/report \
+		$(if $(REPORT_MITSUBA),--mitsuba $(REPORT_MITSUBA) --scene $(SCENE_FILE)) $(REPORT_FLAGS)
 
 test:
 	$(CARGO) test --workspace --locked
