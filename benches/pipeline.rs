@@ -334,6 +334,10 @@ fn main() {
     println!("BVH build {name}: {} nodes in {:.3} s (median of 3)", built.nodes.len(), bvh_s);
     loaded.scene.mesh = loaded.scene.mesh.permuted(&built.order);
 
+    // The stage's own shading: Sponza's textures make each surfel's reflectance a
+    // footprint average, a third of the stage's time at 1 M surfels.
+    let texture_views: Vec<pbgi::texture::Texture<'_>> = loaded.scene.textures.iter().map(|t| t.view()).collect();
+    let textured = Shading::new(&loaded.scene.materials, &texture_views);
     // Surfelize throughput.
     let mut last = None;
     // PBGI_BENCH_QUICK=1 skips the 10 M clouds (and so the 10 M open timings).
@@ -344,9 +348,7 @@ fn main() {
         let mut phases = String::new();
         for _ in 0..runs {
             let timer = PhaseTimer::new();
-            let (r, s) = time(|| {
-                surfelize(loaded.scene.mesh.view(), &Shading::new(&loaded.scene.materials, &[]), &params, &timer)
-            });
+            let (r, s) = time(|| surfelize(loaded.scene.mesh.view(), &textured, &params, &timer));
             times.push(s);
             phases = timer.report();
             last = Some(r.expect("surfelize succeeds"));

@@ -148,6 +148,52 @@ pub enum SurfelizeError {
     BadMaterial { triangle: usize, material: u32, count: usize },
 }
 
+/// Candidate indices `0..total` sorted by `key_of` (stable), with their keys; every key
+/// is at most `max_key`.
+fn sorted_by_cell(total: usize, max_key: u64, key_of: impl Fn(usize) -> u64 + Sync) -> (Vec<u64>, Vec<u32>) {
+    let index_bits = usize::BITS - total.leading_zeros();
+    if index_bits + (64 - max_key.leading_zeros()) <= 64 {
+        // Key and index packed in one u64 (they nearly always fit): each radix pass moves
+        // half the bytes of (key, index) pairs. Indices ascend, so sorting the packed
+        // values by their key bits keeps equal keys in index order, as the pairs did.
+        let mut packed: Vec<u64> = (0..total).into_par_iter().map(|i| (key_of(i) << index_bits) | i as u64).collect();
+        crate::radix_sort::sort_by_key(&mut packed, |&v| v >> index_bits);
+        let mask = (1u64 << index_bits) - 1;
+        (packed.par_iter().map(|&v| v >> index_bits).collect(), packed.par_iter().map(|&v| (v & mask) as u32).collect())
+    } else {
+        let mut order: Vec<(u64, u32)> = (0..total).into_par_iter().map(|i| (key_of(i), i as u32)).collect();
+        crate::radix_sort::sort_by_key(&mut order, |o| o.0);
+        (order.par_iter().map(|o| o.0).collect(), order.par_iter().map(|o| o.1).collect())
+    }
+}
+
+/// `reflectance(k)` for `k` in `0..count`, computed in the order of `group(k)` (material,
+/// triangle) and returned in the order of `k`. Surfels leave elimination in the Morton
+/// order of their cells, which interleaves materials and so textures; the footprint
+/// averages read texels at random then (measured: most of their time waiting on memory),
+/// while a triangle's surfels in a row read neighbouring texels.
+fn surfel_reflectances(
+    count: usize,
+    group: impl Fn(usize) -> (u32, u32) + Sync,
+    reflectance: impl Fn(usize) -> Rgb + Sync,
+) -> Vec<Rgb> {
+    let mut by_group: Vec<(u64, u32)> = (0..count)
+        .into_par_iter()
+        .map(|k| {
+            let (m, t) = group(k);
+            ((u64::from(m) << 32) | u64::from(t), k as u32)
+        })
+        .collect();
+    // Ties are in k order (stable), though the result does not depend on it.
+    crate::radix_sort::sort_by_key(&mut by_group, |g| g.0);
+    let values: Vec<Rgb> = by_group.par_iter().map(|&(_, k)| reflectance(k as usize)).collect();
+    let mut out = vec![Rgb::ZERO; count];
+    for (&(_, k), &v) in by_group.iter().zip(&values) {
+        out[k as usize] = v;
+    }
+    out
+}
+
 /// Samples surfels over `tris`; see the module documentation.
 pub fn surfelize(
     tris: Triangles<'_>,
@@ -282,25 +328,18 @@ pub fn surfelize(
     };
     // Removed candidates take a key past every kept one and are cut off after the sort
     // (a filtering collect cost as much as the sort).
-    let mut order: Vec<(u64, u32)> = cand_position
-        .par_iter()
-        .zip(&removed)
-        .enumerate()
-        .map(|(i, (&p, &r))| (if r { u64::MAX } else { cell_key(p) }, i as u32))
-        .collect();
+    let past =
+        cand_position.par_iter().zip(&removed).filter(|(_, r)| !**r).map(|(&p, _)| cell_key(p)).max().unwrap_or(0) + 1;
+    let (mut keys, mut cand_index) =
+        sorted_by_cell(total, past, |i| if removed[i] { past } else { cell_key(cand_position[i]) });
     drop(removed);
-    if kept_count < total {
-        let past = order.par_iter().map(|o| o.0).filter(|&k| k != u64::MAX).max().unwrap_or(0) + 1;
-        order.par_iter_mut().filter(|o| o.0 == u64::MAX).for_each(|o| o.0 = past);
-    }
-    crate::radix_sort::sort_by_key(&mut order, |o| o.0);
-    order.truncate(kept_count);
-    let m = order.len();
+    keys.truncate(kept_count);
+    cand_index.truncate(kept_count);
+    let m = keys.len();
     progress.advance(total as u64);
-    let keys: Vec<u64> = order.par_iter().map(|o| o.0).collect();
-    let sorted_positions: Vec<Vec3> = order.par_iter().map(|o| cand_position[o.1 as usize]).collect();
+    let sorted_positions: Vec<Vec3> = cand_index.par_iter().map(|&i| cand_position[i as usize]).collect();
     drop(cand_position);
-    let sorted_triangles: Vec<u32> = order.par_iter().map(|o| cand_triangle[o.1 as usize]).collect();
+    let sorted_triangles: Vec<u32> = cand_index.par_iter().map(|&i| cand_triangle[i as usize]).collect();
     drop(cand_triangle);
     let sorted_normals: Vec<Vec3> = sorted_triangles.par_iter().map(|&t| geometric[t as usize]).collect();
 
@@ -321,31 +360,27 @@ pub fn surfelize(
     let radius = (total_area / (std::f64::consts::PI * kept.len().max(1) as f64)).sqrt() as f32;
     let normal = |s: usize| {
         let ti = sorted_triangles[s] as usize;
-        let shading = triangle::interpolate(&tris.normals[ti], bary_of(ti, order[s].1 as usize)).normalize_or_zero();
+        let shading = triangle::interpolate(&tris.normals[ti], bary_of(ti, cand_index[s] as usize)).normalize_or_zero();
         let geo = geometric[ti];
         if shading.is_finite() && shading.dot(geo) > 0.0 { shading } else { geo }
     };
     let out_normal: Vec<Vec3> = kept.par_iter().map(|&s| normal(s as usize)).collect();
+    let triangle_of = |k: usize| sorted_triangles[kept[k] as usize] as usize;
+    let reflectance = |k: usize| {
+        let t = triangle_of(k);
+        let material = &materials[tris.material[t] as usize];
+        let position = sorted_positions[kept[k] as usize];
+        shading.surfel_reflectance(material, &tris.positions[t], &tris.uvs[t], position, out_normal[k], radius)
+    };
     let out = SurfelColumns {
         position: kept.par_iter().map(|&s| sorted_positions[s as usize]).collect(),
         radius: vec![radius; kept.len()],
         material: kept.par_iter().map(|&s| tris.material[sorted_triangles[s as usize] as usize]).collect(),
-        reflectance: kept
-            .par_iter()
-            .zip(&out_normal)
-            .map(|(&s, &n)| {
-                let t = sorted_triangles[s as usize] as usize;
-                let material = &materials[tris.material[t] as usize];
-                shading.surfel_reflectance(
-                    material,
-                    &tris.positions[t],
-                    &tris.uvs[t],
-                    sorted_positions[s as usize],
-                    n,
-                    radius,
-                )
-            })
-            .collect(),
+        reflectance: if shading.textures.is_empty() {
+            (0..kept.len()).into_par_iter().map(reflectance).collect()
+        } else {
+            surfel_reflectances(kept.len(), |k| (tris.material[triangle_of(k)], triangle_of(k) as u32), reflectance)
+        },
         triangle: kept.par_iter().map(|&s| sorted_triangles[s as usize]).collect(),
         normal: out_normal,
     };
@@ -528,6 +563,27 @@ mod tests {
                 .unwrap()
                 .0;
         assert_ne!(a.position, c.position);
+    }
+
+    #[test]
+    fn cell_sort_packs_key_and_index_when_they_fit_and_agrees_with_pairs() {
+        let mut rng = Pcg32::new(7, 7);
+        let keys: Vec<u64> = (0..50_000).map(|_| u64::from(rng.next_u32() % 3000)).collect();
+        let mut expected: Vec<(u64, u32)> = keys.iter().enumerate().map(|(i, &k)| (k, i as u32)).collect();
+        expected.sort_by_key(|p| p.0);
+        let expected: (Vec<u64>, Vec<u32>) = expected.into_iter().unzip();
+        // 2999 needs 12 bits and 50 000 indices 16: packed. A max key of 2^60 is not.
+        let packed = sorted_by_cell(keys.len(), 2999, |i| keys[i]);
+        let pairs = sorted_by_cell(keys.len(), 1 << 60, |i| keys[i]);
+        assert_eq!(packed, expected);
+        assert_eq!(pairs, expected);
+    }
+
+    #[test]
+    fn reflectances_come_back_in_surfel_order_whatever_the_grouping() {
+        let group = |k: usize| ((k % 3) as u32, (1000 - k) as u32);
+        let out = surfel_reflectances(1000, group, |k| Rgb::splat(k as f32));
+        assert!(out.iter().enumerate().all(|(k, r)| *r == Rgb::splat(k as f32)));
     }
 
     #[test]

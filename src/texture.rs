@@ -16,7 +16,10 @@
 //! space, not one point sample (which aliases whenever texels are smaller than surfels).
 //! The disk is mapped to texture space by the triangle's affine (u, v) map and averaged
 //! over stratified points of it (an R2 sequence through the concentric disk map), as many
-//! as the footprint covers texels (4 to [`MAX_FOOTPRINT_SAMPLES`]).
+//! as the footprint covers texels (4 to [`MAX_FOOTPRINT_SAMPLES`]): bilinear lookups for
+//! footprints of a few texels, the nearest texel's value once the footprint covers
+//! [`NEAREST_FOOTPRINT_TEXELS`] or more (the mean of a piecewise-constant texture over the
+//! disk; a quarter of the texel reads, and Sponza's render error unchanged to 1e-6).
 //!
 //! **Material reflectance** ([`Shading`]): a `map_Kd` texture *replaces* `Kd`, as the
 //! Mitsuba scenes these OBJ files come from bind it (the MTL's `Kd` is then the untextured
@@ -39,6 +42,10 @@ pub const CUTOUT_THRESHOLD: f32 = 0.5;
 /// Most points a footprint average takes.
 pub const MAX_FOOTPRINT_SAMPLES: usize = 64;
 
+/// Footprints covering at least this many texels are averaged over nearest texels, smaller
+/// ones over bilinear lookups (which a footprint inside one texel needs).
+pub const NEAREST_FOOTPRINT_TEXELS: f32 = 16.0;
+
 /// The sRGB transfer function's inverse for every 8-bit code (IEC 61966-2-1).
 static SRGB_TO_LINEAR: LazyLock<[f32; 256]> = LazyLock::new(|| {
     let mut t = [0.0f32; 256];
@@ -53,6 +60,26 @@ static SRGB_TO_LINEAR: LazyLock<[f32; 256]> = LazyLock::new(|| {
 #[inline]
 pub fn srgb_to_linear(code: u8) -> f32 {
     SRGB_TO_LINEAR[code as usize]
+}
+
+/// The footprint's sample points on the unit disk: R2 points, mapped by the concentric map.
+static FOOTPRINT_DISK: LazyLock<[Vec2; MAX_FOOTPRINT_SAMPLES]> =
+    LazyLock::new(|| std::array::from_fn(|j| crate::sampling::square_to_disk(r2(j as u64, Vec2::splat(0.5)))));
+
+/// ⌊x⌋ wrapped into `0..n`, and x − ⌊x⌋ (`x` finite).
+#[inline]
+fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
+    if x.abs() < 4.0e18 {
+        // Integer floor and remainder: f32::floor is a libm call on baseline x86-64, and
+        // fmod costlier still. Exact: a float this size converts to i64 without loss once
+        // it is integral, and below 2^24 truncation is exact.
+        let t = x as i64;
+        let i = if t as f32 > x { t - 1 } else { t };
+        (i.rem_euclid(i64::from(n)) as u32, x - i as f32)
+    } else {
+        // Integral already; only the wrap remains.
+        ((x.rem_euclid(n as f32) as u32).min(n - 1), 0.0)
+    }
 }
 
 /// A texture as decoded from its file: the owned form surfelize writes.
@@ -108,6 +135,23 @@ impl<'a> Texture<'a> {
 
     /// Bilinear lookup at `uv` (wrapping), in linear colour.
     pub fn bilinear(&self, uv: Vec2) -> Sample {
+        self.bilinear_with(&SRGB_TO_LINEAR, uv)
+    }
+
+    /// The texel holding `uv` (wrapping); the corner texel for a non-finite `uv`.
+    #[inline]
+    fn nearest(&self, uv: Vec2) -> Texel {
+        let (x, y) = (uv.x * self.width as f32, uv.y * self.height as f32);
+        if !(x.is_finite() && y.is_finite()) {
+            return self.texel(0, 0);
+        }
+        self.texel(wrapped_floor(x, self.width).0, wrapped_floor(y, self.height).0)
+    }
+
+    /// [`Self::bilinear`] with the sRGB table at hand (a footprint takes up to 64
+    /// lookups; the table's lazy initialisation is checked once for them all).
+    #[inline]
+    fn bilinear_with(&self, srgb: &[f32; 256], uv: Vec2) -> Sample {
         let (w, h) = (self.width as f32, self.height as f32);
         // Texel centres sit at (i + ½)/w; wrap after shifting by half a texel.
         let x = uv.x * w - 0.5;
@@ -115,18 +159,15 @@ impl<'a> Texture<'a> {
         if !(x.is_finite() && y.is_finite()) {
             return self.corner();
         }
-        let (fx, fy) = (x.floor(), y.floor());
-        let (tx, ty) = (x - fx, y - fy);
-        let wrap = |i: f32, n: u32| -> u32 { (i.rem_euclid(n as f32) as u32).min(n - 1) };
-        let (x0, y0) = (wrap(fx, self.width), wrap(fy, self.height));
-        let (x1, y1) = ((x0 + 1) % self.width, (y0 + 1) % self.height);
+        let ((x0, tx), (y0, ty)) = (wrapped_floor(x, self.width), wrapped_floor(y, self.height));
+        let (x1, y1) = (if x0 + 1 == self.width { 0 } else { x0 + 1 }, if y0 + 1 == self.height { 0 } else { y0 + 1 });
         let mut colour = Rgb::ZERO;
         let mut alpha = 0.0;
         for (xx, yy, wt) in
             [(x0, y0, (1.0 - tx) * (1.0 - ty)), (x1, y0, tx * (1.0 - ty)), (x0, y1, (1.0 - tx) * ty), (x1, y1, tx * ty)]
         {
             let t = self.texel(xx, yy);
-            colour += wt * Rgb::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]));
+            colour += wt * Rgb::new(srgb[t[0] as usize], srgb[t[1] as usize], srgb[t[2] as usize]);
             alpha += wt * f32::from(t[3]) / 255.0;
         }
         Sample { colour, alpha }
@@ -155,11 +196,21 @@ impl<'a> Texture<'a> {
         let texels = std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs();
         let n = if texels.is_finite() { (texels.ceil() as usize).clamp(4, MAX_FOOTPRINT_SAMPLES) } else { 4 };
         let mut sum = Sample::default();
-        for j in 0..n {
-            let d = crate::sampling::square_to_disk(r2(j as u64, Vec2::splat(0.5)));
-            let s = self.bilinear(uv + d.x * du + d.y * dv);
-            sum.colour += s.colour;
-            sum.alpha += s.alpha;
+        let srgb = &*SRGB_TO_LINEAR;
+        if texels >= NEAREST_FOOTPRINT_TEXELS {
+            // Over many texels the mean of nearest texels at the stratified points is the
+            // area mean as well as the bilinear one is, at a quarter of the texel reads.
+            for d in &FOOTPRINT_DISK[..n] {
+                let t = self.nearest(uv + d.x * du + d.y * dv);
+                sum.colour += Rgb::new(srgb[t[0] as usize], srgb[t[1] as usize], srgb[t[2] as usize]);
+                sum.alpha += f32::from(t[3]) / 255.0;
+            }
+        } else {
+            for d in &FOOTPRINT_DISK[..n] {
+                let s = self.bilinear_with(srgb, uv + d.x * du + d.y * dv);
+                sum.colour += s.colour;
+                sum.alpha += s.alpha;
+            }
         }
         let inv = 1.0 / n as f32;
         Sample { colour: sum.colour * inv, alpha: sum.alpha * inv }
@@ -326,6 +377,59 @@ mod tests {
         let uv = Vec2::new(0.5 / 64.0, 0.5 / 64.0);
         let tiny = t.disk_average(uv, Vec2::new(1e-6, 0.0), Vec2::new(0.0, 1e-6));
         assert!((tiny.colour.x - t.bilinear(uv).colour.x).abs() < 1e-3);
+    }
+
+    #[test]
+    fn wrapped_floor_matches_the_float_floor_and_remainder() {
+        for x in [
+            0.0f32,
+            0.25,
+            0.999_999_9,
+            1.0,
+            15.5,
+            16.0,
+            16.25,
+            -0.0,
+            -1e-7,
+            -0.5,
+            -1.0,
+            -16.5,
+            1e7 + 1.0,
+            -3e9,
+            3e18,
+            -3e18,
+        ] {
+            for n in [1u32, 7, 16, 1024] {
+                let f = x.floor();
+                let expected = ((f.rem_euclid(n as f32) as u32).min(n - 1), x - f);
+                assert_eq!(wrapped_floor(x, n), expected, "x {x} n {n}");
+            }
+        }
+        // Past i64's range only the wrap is left, as for the float path.
+        assert_eq!(wrapped_floor(1e20, 7).1, 0.0);
+        assert!(wrapped_floor(-1e20, 7).0 < 7);
+    }
+
+    #[test]
+    fn footprints_of_many_texels_average_nearest_texels_like_bilinear_ones() {
+        // A smooth 64×64 ramp: over a footprint the nearest and the bilinear means differ
+        // by far less than a texel step (1/64) — no seam where the two estimates meet.
+        let img = image(64, 64, |x, _| {
+            let c = (x * 4).min(255) as u8;
+            [c, c, c, 255]
+        });
+        let t = img.view();
+        let (uv, r) = (Vec2::new(0.4, 0.5), 2.5 / 64.0);
+        let (du, dv) = (Vec2::new(r, 0.0), Vec2::new(0.0, r));
+        const { assert!(std::f32::consts::PI * 2.5 * 2.5 >= NEAREST_FOOTPRINT_TEXELS, "the nearest path") };
+        let nearest = t.disk_average(uv, du, dv).colour.x;
+        let n = 20; // ⌈π·2.5²⌉
+        let bilinear =
+            FOOTPRINT_DISK[..n].iter().map(|d| t.bilinear(uv + d.x * du + d.y * dv).colour.x).sum::<f32>() / n as f32;
+        assert!(
+            (nearest - bilinear).abs() < 0.2 * (srgb_to_linear(104) - srgb_to_linear(100)),
+            "{nearest} vs {bilinear}"
+        );
     }
 
     #[test]
