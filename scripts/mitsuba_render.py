@@ -34,14 +34,14 @@ def jit_works(variant):
     return lines[-1] if lines else f"probe exited with status {r.returncode}"
 
 
-def pick_variant(mi, wanted):
+def pick_variant(mi, wanted, probe=True):
     candidates = ["llvm_ad_rgb", "scalar_rgb"] if wanted == "auto" else [wanted]
     errors = []
     for v in candidates:
         if v not in mi.variants():
             errors.append(f"{v}: not in this build")
             continue
-        if v.startswith(("llvm_", "cuda_")):
+        if probe and v.startswith(("llvm_", "cuda_")):
             why = jit_works(v)
             if why is not None:
                 errors.append(f"{v}: {why}")
@@ -61,6 +61,12 @@ def main():
     ap.add_argument("--spp", type=int, default=None, help="samples per pixel [default: the XML's]")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--variant", default="auto", help="auto, llvm_ad_rgb, scalar_rgb, ...")
+    ap.add_argument(
+        "--no-probe",
+        action="store_true",
+        help="trust a JIT variant without the probe render in a child (a timed caller that has "
+        "already rendered with it; an unusable one then aborts this process)",
+    )
     args = ap.parse_args()
 
     try:
@@ -69,7 +75,7 @@ def main():
         print(f"mitsuba_render: cannot import mitsuba: {e}", file=sys.stderr)
         return 2
     try:
-        variant = pick_variant(mi, args.variant)
+        variant = pick_variant(mi, args.variant, probe=not args.no_probe)
         started = time.time()
         scene = mi.load_file(args.scene)
         image = mi.render(scene, spp=args.spp or 0, seed=args.seed)

@@ -427,7 +427,8 @@ impl Mitsuba {
         let mut a = vec![self.script.display().to_string(), self.xml.display().to_string(), exr.display().to_string()];
         a.extend(["--spp".to_owned(), spp.to_string(), "--seed".to_owned(), seed.to_string()]);
         if let Some(v) = variant {
-            a.extend(["--variant".to_owned(), v.to_owned()]);
+            // The untimed check run has rendered with it: no probe in the timed ones.
+            a.extend(["--variant".to_owned(), v.to_owned(), "--no-probe".to_owned()]);
         }
         a
     }
@@ -441,7 +442,9 @@ impl Mitsuba {
                 self.python.display()
             )
         })?;
-        if f.out.status.code() == Some(2) {
+        // Python also exits 2 on a missing script or bad arguments: the script's own line
+        // says it is the import.
+        if f.out.status.code() == Some(2) && f.stderr_tail(4).contains("mitsuba_render: cannot import mitsuba") {
             bail!(
                 "--mitsuba {}: that Python cannot import mitsuba ({}); install it with \
                  `.venv-mitsuba/bin/pip install mitsuba numpy` (or `{} -m pip install mitsuba numpy`), \
@@ -530,7 +533,9 @@ fn prepare_mitsuba(cx: &Sweep, plan: &Plan, python: &Path, scene: PathBuf) -> an
     let xml_prefix = format!("{}: ", xml.display());
     let export_warnings: Vec<String> = String::from_utf8_lossy(&f.out.stderr)
         .lines()
-        .filter_map(|l| l.split_once(": warning: ").map(|(_, w)| w.strip_prefix(&xml_prefix).unwrap_or(w).to_owned()))
+        // The mapping's own warnings name the XML; the scene's load warnings are printed
+        // to the user already and say nothing about the export.
+        .filter_map(|l| l.split_once(": warning: ").and_then(|(_, w)| w.strip_prefix(&xml_prefix)).map(str::to_owned))
         .collect();
     for w in &export_warnings {
         cx.ui.warn(format!("Mitsuba export: {w}"));
