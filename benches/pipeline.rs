@@ -336,7 +336,7 @@ fn main() {
 
     // The stage's own shading: Sponza's textures make each surfel's reflectance a
     // footprint average, a third of the stage's time at 1 M surfels.
-    let texture_views: Vec<pbgi::texture::Texture<'_>> = loaded.scene.textures.iter().map(|t| t.view()).collect();
+    let texture_views = loaded.scene.texture_views();
     let textured = Shading::new(&loaded.scene.materials, &texture_views);
     // Surfelize throughput.
     let mut last = None;

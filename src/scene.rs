@@ -82,3 +82,10 @@ pub struct Scene {
     /// Textures the materials name by index ([`crate::texture`]).
     pub textures: Vec<crate::texture::TextureImage>,
 }
+
+impl Scene {
+    /// Borrowed views of the textures, for [`crate::texture::Shading`].
+    pub fn texture_views(&self) -> Vec<crate::texture::Texture<'_>> {
+        self.textures.iter().map(|t| t.view()).collect()
+    }
+}

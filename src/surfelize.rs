@@ -328,8 +328,9 @@ pub fn surfelize(
     };
     // Removed candidates take a key past every kept one and are cut off after the sort
     // (a filtering collect cost as much as the sort).
-    let past =
-        cand_position.par_iter().zip(&removed).filter(|(_, r)| !**r).map(|(&p, _)| cell_key(p)).max().unwrap_or(0) + 1;
+    // Past every kept key: the cell key grows with each coordinate, and `bounds` holds
+    // the kept candidates.
+    let past = cell_key(bounds.max) + 1;
     let (mut keys, mut cand_index) =
         sorted_by_cell(total, past, |i| if removed[i] { past } else { cell_key(cand_position[i]) });
     drop(removed);

@@ -66,6 +66,12 @@ pub fn srgb_to_linear(code: u8) -> f32 {
 static FOOTPRINT_DISK: LazyLock<[Vec2; MAX_FOOTPRINT_SAMPLES]> =
     LazyLock::new(|| std::array::from_fn(|j| crate::sampling::square_to_disk(r2(j as u64, Vec2::splat(0.5)))));
 
+/// A texel's colour in linear RGB, through the sRGB table.
+#[inline]
+fn linear_colour(srgb: &[f32; 256], t: Texel) -> Rgb {
+    Rgb::new(srgb[t[0] as usize], srgb[t[1] as usize], srgb[t[2] as usize])
+}
+
 /// ⌊x⌋ wrapped into `0..n`, and x − ⌊x⌋ (`x` finite).
 #[inline]
 fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
@@ -167,7 +173,7 @@ impl<'a> Texture<'a> {
             [(x0, y0, (1.0 - tx) * (1.0 - ty)), (x1, y0, tx * (1.0 - ty)), (x0, y1, (1.0 - tx) * ty), (x1, y1, tx * ty)]
         {
             let t = self.texel(xx, yy);
-            colour += wt * Rgb::new(srgb[t[0] as usize], srgb[t[1] as usize], srgb[t[2] as usize]);
+            colour += wt * linear_colour(srgb, t);
             alpha += wt * f32::from(t[3]) / 255.0;
         }
         Sample { colour, alpha }
@@ -181,10 +187,7 @@ impl<'a> Texture<'a> {
 
     fn corner(&self) -> Sample {
         let t = self.texel(0, 0);
-        Sample {
-            colour: Rgb::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2])),
-            alpha: f32::from(t[3]) / 255.0,
-        }
+        Sample { colour: linear_colour(&SRGB_TO_LINEAR, t), alpha: f32::from(t[3]) / 255.0 }
     }
 
     /// The mean over a disk in texture space: centre `uv`, and the images `du`, `dv` of
@@ -202,7 +205,7 @@ impl<'a> Texture<'a> {
             // area mean as well as the bilinear one is, at a quarter of the texel reads.
             for d in &FOOTPRINT_DISK[..n] {
                 let t = self.nearest(uv + d.x * du + d.y * dv);
-                sum.colour += Rgb::new(srgb[t[0] as usize], srgb[t[1] as usize], srgb[t[2] as usize]);
+                sum.colour += linear_colour(srgb, t);
                 sum.alpha += f32::from(t[3]) / 255.0;
             }
         } else {

@@ -4,7 +4,7 @@
 use anyhow::Context;
 use clap::Parser;
 use pbgi::surfelize::{SurfelDensity, surfelize};
-use pbgi::texture::{Shading, Texture};
+use pbgi::texture::Shading;
 use pbgi_formats::container::{InputRecord, Provenance};
 use pbgi_formats::fingerprint::Fingerprinter;
 use pbgi_formats::scene_archive::{BakeSettings, SceneContents, StoredGatherSettings};
@@ -87,7 +87,7 @@ fn body(args: Args) -> anyhow::Result<()> {
     ));
 
     let progress = ui.progress();
-    let texture_views: Vec<Texture<'_>> = scene.textures.iter().map(|t| t.view()).collect();
+    let texture_views = scene.texture_views();
     let shading = Shading::new(&scene.materials, &texture_views);
     let (surfels, stats) = surfelize(scene.mesh.view(), &shading, &params, &progress)
         .with_context(|| format!("{}: cannot sample surfels", args.scene.display()))?;
