@@ -49,24 +49,6 @@ fn mitsuba_python() -> Result<PathBuf, (bool, String)> {
     }
 }
 
-/// Runs pbgi-export (tests/common knows the other stages only).
-fn run_export(args: &[&str], cwd: &Path) -> common::Run {
-    run_exe(env!("CARGO_BIN_EXE_pbgi-export"), args, cwd)
-}
-
-fn run_report(args: &[&str], cwd: &Path) -> common::Run {
-    run_exe(env!("CARGO_BIN_EXE_pbgi-report"), args, cwd)
-}
-
-fn run_exe(exe: &str, args: &[&str], cwd: &Path) -> common::Run {
-    let out = Command::new(exe).args(args).current_dir(cwd).output().expect("binary runs");
-    common::Run {
-        status: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    }
-}
-
 fn scene() -> PathBuf {
     root().join("scenes/cornell-box/scene.toml")
 }
@@ -85,7 +67,7 @@ fn export(dir: &Path, xml: &Path) -> common::Run {
     let spp = SPP.to_string();
     let args =
         ["--mitsuba", s(&scene), "--shots", s(&shots), "--shot", "front", "-o", s(xml), "--spp", &spp, "--size", &size];
-    run_export(&args, dir)
+    run("pbgi-export", &args, dir)
 }
 
 #[test]
@@ -109,12 +91,17 @@ fn export_errors_name_the_file() {
     let (scene, shots) = (scene(), shots());
     let d = tempfile::tempdir().unwrap();
     let xml = d.path().join("x.xml");
-    let r = run_export(&["--mitsuba", s(&scene), "--shots", s(&shots), "--shot", "nope", "-o", s(&xml)], d.path());
+    let r =
+        run("pbgi-export", &["--mitsuba", s(&scene), "--shots", s(&shots), "--shot", "nope", "-o", s(&xml)], d.path());
     common::assert_clean_failure(&r, "shots.toml", "no shot named `nope`");
-    let r = run_export(&["--mitsuba", s(&scene), "--shots", s(&shots), "-o", s(&xml)], d.path());
+    let r = run("pbgi-export", &["--mitsuba", s(&scene), "--shots", s(&shots), "-o", s(&xml)], d.path());
     common::assert_clean_failure(&r, "shots.toml", "choose a shot with --shot");
     let missing = d.path().join("missing.toml");
-    let r = run_export(&["--mitsuba", s(&missing), "--shots", s(&shots), "--shot", "front", "-o", s(&xml)], d.path());
+    let r = run(
+        "pbgi-export",
+        &["--mitsuba", s(&missing), "--shots", s(&shots), "--shot", "front", "-o", s(&xml)],
+        d.path(),
+    );
     common::assert_clean_failure(&r, "missing.toml", "missing.toml");
     assert!(!xml.exists());
 }
@@ -324,13 +311,7 @@ fn mitsuba_agrees_with_pbgi_reference_on_the_cornell_box() {
 /// A bake of the Cornell box with few surfels in `dir` (pbgi-report reads DIR/scene.pbgi
 /// and the scene.toml it records).
 fn small_bake(dir: &Path) {
-    let scene = scene();
-    let r = run("surfelize", &[s(&scene), "-o", s(dir), "--count", "1000", "-q"], dir);
-    assert_eq!(r.status, 0, "{}", r.stderr);
-    for stage in ["bake-direct", "build-tree"] {
-        let r = run(stage, &[s(dir), "-q"], dir);
-        assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
-    }
+    common::bake_with(dir, s(&scene()), s(dir), &["--count", "1000"]);
 }
 
 /// The quickest sweep: 32x32, a 16-spp reference, one gather setting (plus the scene's
@@ -381,7 +362,7 @@ fn report_fails_cleanly_without_mitsuba() {
     std::fs::create_dir_all(&out).unwrap();
     common::write(&out, "report.md", "the previous report\n");
     let shots = shots();
-    let r = run_report(&report_args(s(dir), s(&shots), s(&python), s(&out)), dir);
+    let r = run("pbgi-report", &report_args(s(dir), s(&shots), s(&python), s(&out)), dir);
     common::assert_clean_failure(&r, s(&python), "cannot import mitsuba");
     assert!(r.stderr.contains(".venv-mitsuba/bin/pip install mitsuba numpy"), "{}", r.stderr);
     // Before anything was rendered (no reference), and the previous report is kept.
@@ -410,7 +391,7 @@ fn report_times_mitsuba_as_a_second_baseline() {
     let dir = d.path();
     small_bake(dir);
     let (out, shots) = (dir.join("report"), shots());
-    let r = run_report(&report_args(s(dir), s(&shots), s(&python), s(&out)), dir);
+    let r = run("pbgi-report", &report_args(s(dir), s(&shots), s(&python), s(&out)), dir);
     assert_eq!(r.status, 0, "{}", r.stderr);
 
     let (header, rows) = read_csv(&out.join("report.csv"));

@@ -13,6 +13,8 @@ pub fn bin(name: &str) -> PathBuf {
         "gather" => PathBuf::from(env!("CARGO_BIN_EXE_gather")),
         "pbgi-reference" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-reference")),
         "pbgi-compare" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-compare")),
+        "pbgi-export" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-export")),
+        "pbgi-report" => PathBuf::from(env!("CARGO_BIN_EXE_pbgi-report")),
         other => panic!("unknown binary {other}"),
     }
 }
@@ -40,11 +42,16 @@ pub fn run(name: &str, args: &[&str], cwd: &Path) -> Run {
 /// Runs surfelize, bake-direct and build-tree in `cwd` on `scene_toml` into `out`
 /// (quietly), failing the test with the stage's stderr if one fails.
 pub fn bake(cwd: &Path, scene_toml: &str, out: &str) {
-    for (stage, args) in [
-        ("surfelize", vec![scene_toml, "-o", out, "-q"]),
-        ("bake-direct", vec![out, "-q"]),
-        ("build-tree", vec![out, "-q"]),
-    ] {
+    bake_with(cwd, scene_toml, out, &[]);
+}
+
+/// [`bake`] with more surfelize flags (e.g. `--count N`).
+pub fn bake_with(cwd: &Path, scene_toml: &str, out: &str, surfelize: &[&str]) {
+    let mut surfelize_args = vec![scene_toml, "-o", out, "-q"];
+    surfelize_args.extend_from_slice(surfelize);
+    for (stage, args) in
+        [("surfelize", surfelize_args), ("bake-direct", vec![out, "-q"]), ("build-tree", vec![out, "-q"])]
+    {
         let r = run(stage, &args, cwd);
         assert_eq!(r.status, 0, "{stage}: {}", r.stderr);
     }
