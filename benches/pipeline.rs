@@ -241,21 +241,24 @@ fn gather_bench(quick: bool) {
         let camera = Camera::look_at(Vec3::new(0.0, 0.0, 3.9), Vec3::ZERO, Vec3::Y, 39.3077, 512, 512);
         let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
-        let t_alone =
-            gather_run("cornell-box 100 k", &loaded.scene, &caster, &baked, &camera, &alone, "   goal <= 2 s");
-        let t_shared = gather_run(
-            "cornell-box 100 k factorized",
-            &loaded.scene,
-            &caster,
-            &baked,
-            &camera,
-            &shared,
-            "   goal <= 2 s",
-        );
-        println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
+        let flicker_only = std::env::var("PBGI_BENCH_ONLY").is_ok_and(|o| o == "flicker");
+        if !flicker_only {
+            let t_alone =
+                gather_run("cornell-box 100 k", &loaded.scene, &caster, &baked, &camera, &alone, "   goal <= 2 s");
+            let t_shared = gather_run(
+                "cornell-box 100 k factorized",
+                &loaded.scene,
+                &caster,
+                &baked,
+                &camera,
+                &shared,
+                "   goal <= 2 s",
+            );
+            println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
+        }
         flicker_bench(&loaded.scene, &caster, &baked);
     }
-    if std::env::var("PBGI_BENCH_ONLY").is_ok_and(|o| o == "gather-cornell") {
+    if std::env::var("PBGI_BENCH_ONLY").is_ok_and(|o| o == "gather-cornell" || o == "flicker") {
         return;
     }
     // Sponza at its standard view: 1280×720 at 1 M surfels, and a 320×180 crop of the
@@ -316,10 +319,10 @@ fn main() {
     let threads = rayon::current_num_threads();
     println!("pbgi bench — {threads} threads, release build");
     let quick = std::env::var_os("PBGI_BENCH_QUICK").is_some();
-    // PBGI_BENCH_ONLY=gather runs the gather figures alone (gather-cornell: without Sponza);
-    // =cloud the surfelize and build-tree ones.
+    // PBGI_BENCH_ONLY=gather runs the gather figures alone (gather-cornell: without Sponza;
+    // flicker: the camera move alone); =cloud the surfelize and build-tree ones.
     let only = std::env::var("PBGI_BENCH_ONLY").unwrap_or_default();
-    if only.starts_with("gather") {
+    if only.starts_with("gather") || only == "flicker" {
         gather_bench(quick);
         return;
     }

@@ -6,11 +6,17 @@
 //! **Similarity.** Two receivers see the scene alike when their separation is small
 //! against the distance of what they see, and their normals agree. The distance is
 //! measured with one ray along each receiver's normal (`D`, capped at the scene's
-//! size). [`cluster_receivers`] splits a set of receivers (one image tile's) at the
-//! median of its widest position axis, or by normal when those spread more than
-//! [`FactorParams::normal_cone_degrees`], until every cluster has at most
-//! [`FactorParams::max_receivers`] members and a bounding radius ρ ≤ ε·min D, with ε
-//! the user's parallax tolerance.
+//! size). [`cluster_receivers`] first sorts a set of receivers (one image tile's) into
+//! world-fixed normal buckets ([`normal_bucket`]: 54 cells of a cube map, normals of
+//! one bucket within 50.5° of each other), then halves each bucket's pixel rectangle,
+//! across the image side along which its receivers spread farthest in the world, until
+//! every cluster has at most [`FactorParams::max_receivers`] members and a bounding
+//! radius ρ ≤ ε·min D, with ε the user's parallax tolerance. Splitting in the image,
+//! not at the median receiver in the world, keeps a pixel in the same cluster, with the
+//! same neighbours, while the camera moves: the error of sharing then moves with the
+//! image instead of changing from frame to frame (flicker of a 10-frame pan, Cornell box
+//! 128²: 0.0440 with world medians and normal-cone splits, 0.0421 now; per receiver
+//! 0.0386).
 //!
 //! **Cluster cut.** The tree is walked once per cluster from its centre c, against its
 //! bounding sphere (radius ρ) and normal cone ([`cluster_cut`]). A node of centre p and
@@ -46,7 +52,7 @@
 
 use crate::gather::{self, GatherParams, GatherStats, GatherTree};
 use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
-use glam::Vec3;
+use glam::{UVec2, Vec3};
 use std::f32::consts::PI;
 
 /// Settings of factorized gathering.
@@ -57,8 +63,6 @@ pub struct FactorParams {
     pub parallax: f32,
     /// Largest cluster (internal; 32 amortises the cut without starving the threads).
     pub max_receivers: usize,
-    /// Widest spread of normals within a cluster, in degrees (internal).
-    pub normal_cone_degrees: f32,
 }
 
 impl Default for FactorParams {
@@ -67,7 +71,7 @@ impl Default for FactorParams {
         // 4096-spp reference): 3.3× faster than per-receiver gathering for +0.3
         // percentage points of mean relative error; 0.05 gave 2.0× for +0.2. Since the
         // shared far field is split across the cluster's normal: 4.1× (1 spp) for +0.09.
-        FactorParams { parallax: 0.2, max_receivers: 32, normal_cone_degrees: 30.0 }
+        FactorParams { parallax: 0.2, max_receivers: 32 }
     }
 }
 
@@ -100,6 +104,9 @@ pub struct ReceiverPoint {
     pub position: Vec3,
     pub normal: Vec3,
     pub view_distance: f32,
+    /// The pixel it is seen in: clusters are split in the image, so that a camera move
+    /// keeps a pixel's cluster (module doc).
+    pub pixel: UVec2,
 }
 
 /// Bounds of a receiver cluster.
@@ -132,58 +139,117 @@ impl ClusterBounds {
     }
 }
 
-/// Splits `receivers` into clusters of alike receivers (module doc); returns each
-/// cluster's members. Deterministic: the order of `receivers` decides ties.
-pub fn cluster_receivers(receivers: &[ReceiverPoint], params: &FactorParams) -> Vec<Vec<u32>> {
+/// A receiver cluster: its members (indices into the receivers) and the bounds its cut
+/// is made against.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cluster {
+    pub members: Vec<u32>,
+    pub bounds: ClusterBounds,
+}
+
+/// Normal buckets per cube-face side ([`normal_bucket`]): odd, so that a face's centre
+/// direction lies inside a bucket, not on a border.
+const NORMAL_BUCKETS_PER_SIDE: f32 = 3.0;
+
+/// The widest angle between two normals of one bucket: opposite corners of a face's
+/// middle cell, (−1/3, −1/3, 1) against (1/3, 1/3, 1) in face coordinates (50.5°).
+pub const MAX_BUCKET_SPREAD_DEGREES: f32 = 50.5;
+
+/// Which of 6·3·3 world-fixed buckets a unit normal falls in: the face of the cube it
+/// points through, and a 3×3 cell of that face, after a fixed rotation that keeps the
+/// common normals (axes, 45° diagonals) away from bucket borders.
+fn normal_bucket(n: Vec3) -> u32 {
+    // Found by search: every axis, face diagonal and cube diagonal normal lies at least
+    // 0.2 (in tangent ratio) from a border.
+    const ROTATION: glam::Mat3 = glam::Mat3::from_cols_array(&[
+        -0.001_813, 0.001_446, -0.999_997, //
+        0.611_063, 0.791_582, 0.000_037, //
+        0.791_580, -0.611_061, -0.002_319,
+    ]);
+    let r = ROTATION * n;
+    let a = r.abs();
+    let (face, u, v, major) = if a.x >= a.y && a.x >= a.z {
+        (u32::from(r.x < 0.0), r.y, r.z, a.x)
+    } else if a.y >= a.z {
+        (2 + u32::from(r.y < 0.0), r.z, r.x, a.y)
+    } else {
+        (4 + u32::from(r.z < 0.0), r.x, r.y, a.z)
+    };
+    let k = NORMAL_BUCKETS_PER_SIDE;
+    let cell = |t: f32| (((t / major.max(1e-30) + 1.0) * 0.5 * k) as u32).min(k as u32 - 1);
+    (face * k as u32 + cell(u)) * k as u32 + cell(v)
+}
+
+/// Splits `receivers` into clusters of alike receivers (module doc), with each
+/// cluster's bounds. Deterministic: the order of `receivers` decides ties.
+pub fn cluster_receivers(receivers: &[ReceiverPoint], params: &FactorParams) -> Vec<Cluster> {
+    let mut keyed: Vec<(u32, u32)> =
+        receivers.iter().enumerate().map(|(i, r)| (normal_bucket(r.normal), i as u32)).collect();
+    keyed.sort_unstable();
     let mut out = Vec::new();
-    let mut all: Vec<u32> = (0..receivers.len() as u32).collect();
-    let cone_cos = params.normal_cone_degrees.to_radians().cos();
-    split(receivers, &mut all, params, cone_cos, &mut out);
+    let mut members = Vec::new();
+    for group in keyed.chunk_by(|a, b| a.0 == b.0) {
+        members.clear();
+        members.extend(group.iter().map(|&(_, i)| i));
+        let (lo, hi) = members.iter().fold((UVec2::MAX, UVec2::ZERO), |(lo, hi), &m| {
+            let p = receivers[m as usize].pixel;
+            (lo.min(p), hi.max(p + 1))
+        });
+        split(receivers, &mut members, lo, hi, params, &mut out);
+    }
     out
 }
 
+/// Emits `members` (seen in the pixels [lo, hi)) as one cluster when they are few
+/// and close enough, else halves the pixel rectangle across its longer side.
 fn split(
     receivers: &[ReceiverPoint],
     members: &mut [u32],
+    lo: UVec2,
+    hi: UVec2,
     params: &FactorParams,
-    cone_cos: f32,
-    out: &mut Vec<Vec<u32>>,
+    out: &mut Vec<Cluster>,
 ) {
     if members.is_empty() {
         return;
     }
-    let b = ClusterBounds::of(receivers, members);
+    let bounds = ClusterBounds::of(receivers, members);
     let nearest = members.iter().map(|&m| receivers[m as usize].view_distance).fold(f32::INFINITY, f32::min);
-    let spread_ok = b.radius <= params.parallax * nearest;
-    let normals_ok = b.cone_cos >= cone_cos;
-    if members.len() == 1 || (members.len() <= params.max_receivers && spread_ok && normals_ok) {
-        out.push(members.to_vec());
+    let size = hi - lo;
+    let single_pixel = size.x <= 1 && size.y <= 1;
+    if single_pixel || (members.len() <= params.max_receivers && bounds.radius <= params.parallax * nearest) {
+        out.push(Cluster { members: members.to_vec(), bounds });
         return;
     }
-    // The key to split on: normals when they disagree, else the widest position axis.
-    let key: Box<dyn Fn(&ReceiverPoint) -> f32> = if !normals_ok {
-        let widest = members
-            .iter()
-            .map(|&m| receivers[m as usize].normal)
-            .min_by(|a, c| a.dot(b.axis).total_cmp(&c.dot(b.axis)))
-            .unwrap_or(b.axis);
-        let direction = (widest - b.axis * widest.dot(b.axis)).normalize_or(Vec3::X);
-        Box::new(move |r: &ReceiverPoint| r.normal.dot(direction))
-    } else {
-        let (lo, hi) = members.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &m| {
-            let p = receivers[m as usize].position;
-            (lo.min(p), hi.max(p))
-        });
-        let axis = (hi - lo).max_position();
-        Box::new(move |r: &ReceiverPoint| r.position[axis])
+    // Halve the image side along which the receivers spread farthest in the world (on
+    // a wall seen at a grazing angle, across the depth), so that clusters stay compact.
+    let spread = |axis: usize| {
+        if size[axis] < 2 {
+            return -1.0;
+        }
+        let mid = lo[axis] + size[axis] / 2;
+        let (mut sums, mut counts) = ([Vec3::ZERO; 2], [0u32; 2]);
+        for &m in members.iter() {
+            let r = &receivers[m as usize];
+            let k = usize::from(r.pixel[axis] >= mid);
+            sums[k] += r.position;
+            counts[k] += 1;
+        }
+        if counts[0] == 0 || counts[1] == 0 {
+            return 0.0;
+        }
+        (sums[0] / counts[0] as f32).distance_squared(sums[1] / counts[1] as f32)
     };
-    let mid = members.len() / 2;
-    members.select_nth_unstable_by(mid, |&a, &c| {
-        key(&receivers[a as usize]).total_cmp(&key(&receivers[c as usize])).then(a.cmp(&c))
-    });
-    let (left, right) = members.split_at_mut(mid);
-    split(receivers, left, params, cone_cos, out);
-    split(receivers, right, params, cone_cos, out);
+    let axis = usize::from(spread(1) > spread(0));
+    let mid = lo[axis] + size[axis] / 2;
+    members.sort_unstable_by_key(|&m| (receivers[m as usize].pixel[axis] >= mid, m));
+    let n = members.iter().take_while(|&&m| receivers[m as usize].pixel[axis] < mid).count();
+    let (left, right) = members.split_at_mut(n);
+    let (mut left_hi, mut right_lo) = (hi, lo);
+    left_hi[axis] = mid;
+    right_lo[axis] = mid;
+    split(receivers, left, lo, left_hi, params, out);
+    split(receivers, right, right_lo, hi, params, out);
 }
 
 /// Walks the tree once for a cluster: splats what is far for all its receivers into
@@ -276,7 +342,7 @@ pub fn gather_cluster(
     mb: &mut Microbuffer,
     frontier: &mut Vec<u32>,
     receivers: &[ReceiverPoint],
-    members: &[u32],
+    cluster: &Cluster,
     params: &GatherParams,
     factor: &FactorParams,
     stats: &mut GatherStats,
@@ -284,11 +350,10 @@ pub fn gather_cluster(
     out: &mut Vec<Integral>,
 ) {
     out.clear();
-    let bounds = ClusterBounds::of(receivers, members);
-    cluster_cut(tree, layout, shared, &bounds, params, factor, frontier, factor_stats);
+    cluster_cut(tree, layout, shared, &cluster.bounds, params, factor, frontier, factor_stats);
     factor_stats.clusters += 1;
-    factor_stats.receivers += members.len() as u64;
-    for &m in members {
+    factor_stats.receivers += cluster.members.len() as u64;
+    for &m in &cluster.members {
         let r = &receivers[m as usize];
         mb.import(layout, shared, r.position, r.normal);
         gather::traverse(tree, layout, mb, frontier, params, stats);
@@ -340,7 +405,12 @@ mod tests {
             .map(|k| {
                 let a = k as f32 * 2.399_963;
                 let r = spread * ((k as f32 + 0.5) / count as f32).sqrt();
-                ReceiverPoint { position: centre + r * (a.cos() * t + a.sin() * b), normal, view_distance: 1.0 }
+                ReceiverPoint {
+                    position: centre + r * (a.cos() * t + a.sin() * b),
+                    normal,
+                    view_distance: 1.0,
+                    pixel: UVec2::new(k as u32 % 16, k as u32 / 16),
+                }
             })
             .collect()
     }
@@ -354,6 +424,7 @@ mod tests {
         let layout = Layout::new(params.resolution);
         let (mut mb, mut shared) = (Microbuffer::new(params.resolution), SphereBuffer::new(params.resolution));
         let members: Vec<u32> = (0..receivers.len() as u32).collect();
+        let cluster = Cluster { bounds: ClusterBounds::of(receivers, &members), members };
         let (mut gs, mut fs, mut out, mut frontier) =
             (GatherStats::default(), FactorStats::default(), Vec::new(), Vec::new());
         gather_cluster(
@@ -363,7 +434,7 @@ mod tests {
             &mut mb,
             &mut frontier,
             receivers,
-            &members,
+            &cluster,
             &params,
             &FactorParams::default(),
             &mut gs,
@@ -422,6 +493,7 @@ mod tests {
                 position: Vec3::new(0.0, 0.0, 0.2 + 0.02 * k as f32),
                 normal: Vec3::Z,
                 view_distance: 0.6,
+                pixel: UVec2::new(k, 0),
             })
             .collect();
         let (out, _, fs) = gather_as_one_cluster(&gt, &receivers);
@@ -439,6 +511,69 @@ mod tests {
     }
 
     #[test]
+    fn normal_buckets_keep_common_normals_off_their_borders_and_bound_their_spread() {
+        // Axis, face-diagonal and cube-diagonal normals, turned by up to 0.05 rad, stay
+        // in their bucket: flat walls of any common orientation are never split.
+        let mut rng = crate::rng::Pcg32::for_item(7, &[]);
+        for v in (0..27).map(|k| Vec3::new((k % 3) as f32 - 1.0, (k / 3 % 3) as f32 - 1.0, (k / 9) as f32 - 1.0)) {
+            if v == Vec3::ZERO {
+                continue;
+            }
+            let n = v.normalize();
+            for _ in 0..50 {
+                let turn = Vec3::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5) * 0.1;
+                let m = (n + turn - n * turn.dot(n)).normalize();
+                assert_eq!(normal_bucket(m), normal_bucket(n), "{n} turned to {m}");
+            }
+        }
+        // Any two normals of one bucket are within the stated spread.
+        let normals: Vec<Vec3> = (0..4000)
+            .map(|_| crate::sampling::square_to_cone(glam::Vec2::new(rng.next_f32(), rng.next_f32()), -1.0))
+            .collect();
+        let cos_spread = MAX_BUCKET_SPREAD_DEGREES.to_radians().cos();
+        for a in &normals {
+            for b in &normals {
+                if normal_bucket(*a) == normal_bucket(*b) {
+                    assert!(a.dot(*b) >= cos_spread, "{a} and {b} share bucket {}", normal_bucket(*a));
+                }
+            }
+        }
+        assert!(normals.iter().all(|&n| normal_bucket(n) < 54));
+    }
+
+    #[test]
+    fn a_pixel_keeps_its_cluster_when_its_receiver_moves_within_it() {
+        // A floor seen through a 16×16 tile; then the same pixels with each receiver
+        // moved within its pixel's footprint (another frame of a camera move, another
+        // jitter). Clusters are made in the image, so every pixel keeps its neighbours.
+        let mut rng = crate::rng::Pcg32::for_item(3, &[]);
+        let frame = |rng: &mut crate::rng::Pcg32| -> Vec<ReceiverPoint> {
+            (0..256u32)
+                .map(|k| {
+                    let (i, j) = (k % 16, k / 16);
+                    let jitter = Vec3::new(rng.next_f32(), 0.0, rng.next_f32()) * 0.01;
+                    ReceiverPoint {
+                        position: Vec3::new(i as f32 * 0.01, 0.0, j as f32 * 0.01 * (1.0 + j as f32 * 0.1)) + jitter,
+                        normal: Vec3::Y,
+                        view_distance: 2.0,
+                        pixel: UVec2::new(i, j),
+                    }
+                })
+                .collect()
+        };
+        let params = FactorParams::default();
+        let sets = |r: &[ReceiverPoint]| {
+            let mut c: Vec<Vec<u32>> = cluster_receivers(r, &params).into_iter().map(|c| c.members).collect();
+            c.iter_mut().for_each(|m| m.sort_unstable());
+            c.sort();
+            c
+        };
+        let (a, b) = (frame(&mut rng), frame(&mut rng));
+        assert!(sets(&a).len() >= 8, "the tile is split: {:?}", sets(&a));
+        assert_eq!(sets(&a), sets(&b));
+    }
+
+    #[test]
     fn clusters_are_bounded_in_size_spread_and_normals() {
         let mut receivers = receivers_near(Vec3::ZERO, Vec3::Z, 0.5, 200);
         receivers.extend(receivers_near(Vec3::new(0.0, 0.0, 0.3), Vec3::X, 0.01, 20));
@@ -446,11 +581,12 @@ mod tests {
         let clusters = cluster_receivers(&receivers, &params);
         let mut seen = vec![false; receivers.len()];
         for c in &clusters {
-            let b = ClusterBounds::of(&receivers, c);
-            assert!(c.len() <= params.max_receivers);
-            assert!(c.len() == 1 || b.radius <= params.parallax * 1.0 + 1e-6, "{b:?}");
-            assert!(b.cone_cos >= params.normal_cone_degrees.to_radians().cos() - 1e-6);
-            for &m in c {
+            let b = &c.bounds;
+            assert!(c.members.len() <= params.max_receivers);
+            assert!(b.radius <= params.parallax * 1.0 + 1e-6, "{b:?}");
+            assert!(b.cone_cos >= MAX_BUCKET_SPREAD_DEGREES.to_radians().cos() - 1e-6);
+            for &m in &c.members {
+                assert!(b.centre.distance(receivers[m as usize].position) <= b.radius + 1e-6);
                 assert!(!seen[m as usize], "one cluster per receiver");
                 seen[m as usize] = true;
             }

@@ -317,7 +317,12 @@ fn render_tile(
                         && g.position.distance_squared(hit.position) < footprint * footprint
                 });
                 let receiver = reuse.unwrap_or_else(|| {
-                    w.receivers.push(ReceiverPoint { position: hit.position, normal: hit.shading, view_distance: 0.0 });
+                    w.receivers.push(ReceiverPoint {
+                        position: hit.position,
+                        normal: hit.shading,
+                        view_distance: 0.0,
+                        pixel: glam::UVec2::new(x - x0, y - y0),
+                    });
                     w.receivers.len() as u32 - 1
                 });
                 w.pending.push(PendingSample { pixel: index, albedo, receiver });
@@ -374,7 +379,7 @@ fn gather_receivers(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &Rende
         let origin = crate::raycast::offset_ray_origin(p.position, p.normal);
         p.view_distance = scene.caster.closest_hit(origin, p.normal, cap).map_or(cap, |h| h.t);
     }
-    for members in factorized::cluster_receivers(&w.receivers, &factor) {
+    for cluster in factorized::cluster_receivers(&w.receivers, &factor) {
         factorized::gather_cluster(
             tree,
             &w.layout,
@@ -382,14 +387,14 @@ fn gather_receivers(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &Rende
             &mut w.mb,
             &mut w.frontier,
             &w.receivers,
-            &members,
+            &cluster,
             &params.gather,
             &factor,
             &mut w.stats.gather,
             &mut w.stats.factorized,
             &mut w.cluster_results,
         );
-        for (&m, i) in members.iter().zip(&w.cluster_results) {
+        for (&m, i) in cluster.members.iter().zip(&w.cluster_results) {
             w.results[m as usize] = *i;
         }
     }

@@ -199,7 +199,7 @@ fn body(args: Args) -> anyhow::Result<()> {
             "factorized": params.factorized.map(|f| json!({
                 "parallax": f.parallax,
                 "max_receivers": f.max_receivers,
-                "normal_cone_degrees": f.normal_cone_degrees,
+                "normal_bucket_spread_degrees": pbgi::factorized::MAX_BUCKET_SPREAD_DEGREES,
                 "clusters": stats.factorized.clusters,
                 "receivers_per_cluster": stats.factorized.receivers as f64 / stats.factorized.clusters.max(1) as f64,
                 "cut_nodes_per_cluster": stats.factorized.cut_nodes as f64 / stats.factorized.clusters.max(1) as f64,
