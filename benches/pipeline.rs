@@ -193,9 +193,10 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
                 .map(|t| pbgi::render::render(refs, &camera(t), params, &pbgi::progress::Silent).0.indirect)
                 .collect()
         };
-        let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
+        let alone = pbgi::render::RenderParams { spp: 1, factorized: None, interpolation: None, ..Default::default() };
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
-        let (f_alone, f_shared) = (frames(&alone), frames(&shared));
+        let default = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+        let (f_alone, f_shared, f_default) = (frames(&alone), frames(&shared), frames(&default));
         // Flicker against the parallax tolerance ε (the default is FactorParams's).
         let by_parallax: Vec<String> = [0.05f32, 0.1, 0.4]
             .iter()
@@ -218,9 +219,10 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             })
             .collect();
         println!(
-            "flicker of the indirect layer, Cornell box 128², 10 frames: per-receiver {:.4}, factorized {:.4} (reference noise floor {:.4})   goal: factorized no worse",
+            "flicker of the indirect layer, Cornell box 128², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4} (reference noise floor {:.4})   goal: factorized no worse",
             pbgi::metrics::flicker(&f_alone, &reference),
             pbgi::metrics::flicker(&f_shared, &reference),
+            pbgi::metrics::flicker(&f_default, &reference),
             pbgi::metrics::flicker(&reference2, &reference)
         );
         println!("    factorized at other parallax tolerances: {}", by_parallax.join(", "));
@@ -239,8 +241,10 @@ fn gather_bench(quick: bool) {
         let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
         let baked = bake_for_gather(&loaded.scene, &caster, 100_000);
         let camera = Camera::look_at(Vec3::new(0.0, 0.0, 3.9), Vec3::ZERO, Vec3::Y, 39.3077, 512, 512);
-        let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
+        // The goals are for one gathered receiver per pixel: no interpolation.
+        let alone = pbgi::render::RenderParams { spp: 1, factorized: None, interpolation: None, ..Default::default() };
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
+        let default = pbgi::render::RenderParams { spp: 1, ..Default::default() };
         let flicker_only = std::env::var("PBGI_BENCH_ONLY").is_ok_and(|o| o == "flicker");
         if !flicker_only {
             let t_alone =
@@ -255,6 +259,16 @@ fn gather_bench(quick: bool) {
                 "   goal <= 2 s",
             );
             println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
+            let t_default = gather_run(
+                "cornell-box 100 k factorized and interpolated (the default)",
+                &loaded.scene,
+                &caster,
+                &baked,
+                &camera,
+                &default,
+                "",
+            );
+            println!("    interpolation speed-up {:.2}×", t_shared / t_default);
         }
         flicker_bench(&loaded.scene, &caster, &baked);
     }
@@ -291,17 +305,29 @@ fn gather_bench(quick: bool) {
             baked.seconds
         );
         let small = Camera::look_at(eye, target, up, fov_y, 320, 180);
-        let params = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+        let params = pbgi::render::RenderParams { spp: 1, interpolation: None, ..Default::default() };
         let t = gather_run(&format!("sponza {} k", count / 1000), &loaded.scene, &caster, &baked, &small, &params, "");
         per_size.push((count, t));
         if count == 1_000_000 {
             let full = Camera::look_at(eye, target, up, fov_y, 1280, 720);
-            let alone = pbgi::render::RenderParams { spp: 1, factorized: None, ..Default::default() };
+            let alone =
+                pbgi::render::RenderParams { spp: 1, factorized: None, interpolation: None, ..Default::default() };
             let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
             let t_alone = gather_run("sponza 1 M", &loaded.scene, &caster, &baked, &full, &alone, "   goal <= 15 s");
             let t_shared =
                 gather_run("sponza 1 M factorized", &loaded.scene, &caster, &baked, &full, &shared, "   goal <= 15 s");
             println!("    factorized speed-up {:.2}×   goal >= 3×", t_alone / t_shared);
+            let default = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+            let t_default = gather_run(
+                "sponza 1 M factorized and interpolated (the default)",
+                &loaded.scene,
+                &caster,
+                &baked,
+                &full,
+                &default,
+                "",
+            );
+            println!("    interpolation speed-up {:.2}×", t_shared / t_default);
         }
         drop(baked.surfels);
     }

@@ -11,8 +11,14 @@
 //! Gathering is the expensive part, so a pixel gathers once for its first sample's
 //! receiver, and later samples reuse that result when they land on the same surface
 //! (normals within 18°, points within 1.5 pixel footprints); samples on another surface
-//! (silhouettes) gather their own. One-sided surfaces seen from behind are black, as
-//! Mitsuba's `diffuse` is. Every quantity is finite: misses give the sky's radiance.
+//! (silhouettes) gather their own. Indirect light is smooth over most of an image, so by
+//! default ([`RenderParams::interpolation`]) only the receivers of every other pixel in x
+//! and y are gathered first; a receiver between gathered neighbours on its own surface
+//! takes their mean when they agree within a tolerance (5 %), and is gathered otherwise
+//! (contact shadows, edges, small items). It is the screen-space form of irradiance
+//! interpolation (Ward, Rubinstein and Clear, "A Ray Tracing Solution for Diffuse
+//! Interreflection", SIGGRAPH 1988), with the neighbours' agreement as the error test.
+//! One-sided surfaces seen from behind are black, as Mitsuba's `diffuse` is. Every quantity is finite: misses give the sky's radiance.
 //!
 //! Pixels are independent (their own random stream from the seed and their
 //! coordinates), rendered in 16×16 tiles in parallel: the same bytes on any thread count.
@@ -43,6 +49,10 @@ pub struct RenderParams {
     /// Factorized gathering ([`crate::factorized`], the default); `None` gathers every
     /// receiver alone.
     pub factorized: Option<FactorParams>,
+    /// Interpolated gathering: receivers between gathered neighbours on the same surface
+    /// whose results agree within this relative tolerance take their mean instead of
+    /// gathering ([`gather_receivers`]); `None` gathers every receiver.
+    pub interpolation: Option<f32>,
     pub seed: u64,
 }
 
@@ -54,10 +64,15 @@ impl Default for RenderParams {
             light: SampleCounts { light: 4, sky: 16 },
             gather: GatherParams::default(),
             factorized: Some(FactorParams::default()),
+            interpolation: Some(DEFAULT_INTERPOLATION_TOLERANCE),
             seed: 1,
         }
     }
 }
+
+/// The default tolerance of interpolated gathering (from the Cornell box's error
+/// against time, module doc).
+pub const DEFAULT_INTERPOLATION_TOLERANCE: f32 = 0.05;
 
 /// What the renderer reads.
 pub struct SceneRefs<'a> {
@@ -95,6 +110,8 @@ pub struct RenderStats {
     pub factorized: FactorStats,
     pub samples: u64,
     pub shadow_rays: u64,
+    /// Receivers that took their neighbours' mean instead of gathering.
+    pub interpolated: u64,
     /// Seconds of thread time spent gathering, and in the rest of shading.
     pub gather_thread_s: f64,
     pub shade_thread_s: f64,
@@ -106,6 +123,7 @@ impl RenderStats {
         self.factorized.add(&o.factorized);
         self.samples += o.samples;
         self.shadow_rays += o.shadow_rays;
+        self.interpolated += o.interpolated;
         self.gather_thread_s += o.gather_thread_s;
         self.shade_thread_s += o.shade_thread_s;
     }
@@ -142,6 +160,13 @@ struct Worker {
     scratch: Scratch,
     arrivals: Vec<direct_light::Arrival>,
     receivers: Vec<ReceiverPoint>,
+    /// Per receiver: its pixel's footprint on its surface (the reuse distance).
+    footprints: Vec<f32>,
+    /// Per pixel of the tile: its first receiver, or `u32::MAX`.
+    first_of_pixel: Vec<u32>,
+    /// The receivers to gather now, and their points.
+    to_gather: Vec<u32>,
+    gather_points: Vec<ReceiverPoint>,
     pending: Vec<PendingSample>,
     results: Vec<Integral>,
     cluster_results: Vec<Integral>,
@@ -159,6 +184,10 @@ impl Worker {
             scratch: Scratch::default(),
             arrivals: Vec::new(),
             receivers: Vec::new(),
+            footprints: Vec::new(),
+            first_of_pixel: Vec::new(),
+            to_gather: Vec::new(),
+            gather_points: Vec::new(),
             pending: Vec::new(),
             results: Vec::new(),
             cluster_results: Vec::new(),
@@ -252,6 +281,7 @@ fn render_tile(
 ) -> Vec<Pixel> {
     let started = Instant::now();
     w.receivers.clear();
+    w.footprints.clear();
     w.pending.clear();
     let mut pixels = vec![Pixel::default(); ((x1 - x0) * (y1 - y0)) as usize];
     let spp = params.spp.max(1);
@@ -323,6 +353,7 @@ fn render_tile(
                         view_distance: 0.0,
                         pixel: glam::UVec2::new(x - x0, y - y0),
                     });
+                    w.footprints.push(footprint);
                     w.receivers.len() as u32 - 1
                 });
                 w.pending.push(PendingSample { pixel: index, albedo, receiver });
@@ -333,7 +364,7 @@ fn render_tile(
 
     let gather_started = Instant::now();
     if let Some(tree) = scene.tree {
-        gather_receivers(scene, tree, params, w);
+        gather_receivers(scene, tree, params, w, glam::UVec2::new(x1 - x0, y1 - y0));
     }
     let gather_s = gather_started.elapsed().as_secs_f64();
     for p in &w.pending {
@@ -361,32 +392,141 @@ fn render_tile(
     pixels
 }
 
-/// Gathers every receiver of the tile into `w.results` (indexed like `w.receivers`).
-fn gather_receivers(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderParams, w: &mut Worker) {
+/// Gathers every receiver of the tile (`size` pixels) into `w.results` (indexed like
+/// `w.receivers`).
+///
+/// With interpolation, the first receivers of every other pixel in x and y (and of the
+/// tile's last row and column) are gathered first, with every second receiver of a
+/// pixel (silhouettes). A receiver between gathered neighbours (two, or four on the
+/// diagonals) takes their mean when all of them lie on its surface (normals within
+/// 18°, within two footprints, on its tangent plane) and their irradiance and ambient
+/// agree within the tolerance: where indirect light is smooth, which is most of an
+/// image, a quarter of the receivers carry it. The others (contact shadows, edges,
+/// small items) are gathered in a second pass.
+fn gather_receivers(
+    scene: &SceneRefs<'_>,
+    tree: &GatherTree<'_>,
+    params: &RenderParams,
+    w: &mut Worker,
+    size: glam::UVec2,
+) {
     let n = w.receivers.len();
     w.results.clear();
     w.results.resize(n, Integral::default());
+    w.to_gather.clear();
+    let Some(tolerance) = params.interpolation else {
+        w.to_gather.extend(0..n as u32);
+        gather_subset(scene, tree, params, w);
+        return;
+    };
+    let (tw, th) = (size.x, size.y);
+    w.first_of_pixel.clear();
+    w.first_of_pixel.resize((tw * th) as usize, u32::MAX);
+    for (i, r) in w.receivers.iter().enumerate() {
+        let p = (r.pixel.y * tw + r.pixel.x) as usize;
+        if w.first_of_pixel[p] == u32::MAX {
+            w.first_of_pixel[p] = i as u32;
+        }
+    }
+    let is_anchor = |x: u32, y: u32| (x.is_multiple_of(2) && y.is_multiple_of(2)) || x + 1 == tw || y + 1 == th;
+    for (i, r) in w.receivers.iter().enumerate() {
+        let first = w.first_of_pixel[(r.pixel.y * tw + r.pixel.x) as usize] == i as u32;
+        if !first || is_anchor(r.pixel.x, r.pixel.y) {
+            w.to_gather.push(i as u32);
+        }
+    }
+    gather_subset(scene, tree, params, w);
+
+    w.to_gather.clear();
+    for i in 0..n {
+        let r = w.receivers[i];
+        let (x, y) = (r.pixel.x, r.pixel.y);
+        if w.first_of_pixel[(y * tw + x) as usize] != i as u32 || is_anchor(x, y) {
+            continue;
+        }
+        let xs = if x % 2 == 1 { [x - 1, x + 1] } else { [x, x] };
+        let ys = if y % 2 == 1 { [y - 1, y + 1] } else { [y, y] };
+        let reach = 2.0 * w.footprints[i];
+        let (mut sum, mut lo, mut hi, mut count) = (Integral::default(), Integral::default(), Integral::default(), 0);
+        let mut agree = true;
+        'neighbours: for (k, &ny) in ys.iter().enumerate() {
+            for (l, &nx) in xs.iter().enumerate() {
+                if (k == 1 && ys[0] == ys[1]) || (l == 1 && xs[0] == xs[1]) {
+                    continue;
+                }
+                let a = w.first_of_pixel[(ny * tw + nx) as usize];
+                let same_surface = a != u32::MAX && {
+                    let g = &w.receivers[a as usize];
+                    let v = g.position - r.position;
+                    g.normal.dot(r.normal) > 0.95
+                        && v.length_squared() < reach * reach
+                        && r.normal.dot(v).abs() < 0.25 * w.footprints[i]
+                };
+                if !same_surface {
+                    agree = false;
+                    break 'neighbours;
+                }
+                let got = w.results[a as usize];
+                if count == 0 {
+                    (lo, hi) = (got, got);
+                } else {
+                    lo = Integral {
+                        irradiance: lo.irradiance.min(got.irradiance),
+                        ambient: lo.ambient.min(got.ambient),
+                    };
+                    hi = Integral {
+                        irradiance: hi.irradiance.max(got.irradiance),
+                        ambient: hi.ambient.max(got.ambient),
+                    };
+                }
+                sum.irradiance += got.irradiance;
+                sum.ambient += got.ambient;
+                count += 1;
+            }
+        }
+        agree = agree
+            && count > 0
+            && ((hi.irradiance - lo.irradiance).max_element() <= tolerance * hi.irradiance.max_element())
+            && hi.ambient - lo.ambient <= tolerance;
+        if agree {
+            let inv = 1.0 / count as f32;
+            w.results[i] = Integral { irradiance: sum.irradiance * inv, ambient: sum.ambient * inv };
+            w.stats.interpolated += 1;
+        } else {
+            w.to_gather.push(i as u32);
+        }
+    }
+    gather_subset(scene, tree, params, w);
+}
+
+/// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
+/// alone, or in clusters when factorized.
+fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderParams, w: &mut Worker) {
     let Some(factor) = params.factorized else {
-        for (p, out) in w.receivers.iter().zip(w.results.iter_mut()) {
-            *out =
+        for &i in &w.to_gather {
+            let p = &w.receivers[i as usize];
+            w.results[i as usize] =
                 gather::gather(tree, &w.layout, &mut w.mb, p.position, p.normal, &params.gather, &mut w.stats.gather);
         }
         return;
     };
     // The distance of what each receiver sees, along its normal (the similarity scale).
     let cap = scene.caster.scene_radius() * 2.0;
-    for p in &mut w.receivers {
+    w.gather_points.clear();
+    for &i in &w.to_gather {
+        let mut p = w.receivers[i as usize];
         let origin = crate::raycast::offset_ray_origin(p.position, p.normal);
         p.view_distance = scene.caster.closest_hit(origin, p.normal, cap).map_or(cap, |h| h.t);
+        w.gather_points.push(p);
     }
-    for cluster in factorized::cluster_receivers(&w.receivers, &factor) {
+    for cluster in factorized::cluster_receivers(&w.gather_points, &factor) {
         factorized::gather_cluster(
             tree,
             &w.layout,
             &mut w.shared,
             &mut w.mb,
             &mut w.frontier,
-            &w.receivers,
+            &w.gather_points,
             &cluster,
             &params.gather,
             &factor,
@@ -395,7 +535,7 @@ fn gather_receivers(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &Rende
             &mut w.cluster_results,
         );
         for (&m, i) in cluster.members.iter().zip(&w.cluster_results) {
-            w.results[m as usize] = *i;
+            w.results[w.to_gather[m as usize] as usize] = *i;
         }
     }
 }

@@ -112,6 +112,80 @@ fn factorized_gather_is_deterministic_close_to_per_receiver_and_reports_its_clus
 }
 
 #[test]
+fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_tightens_with_its_tolerance() {
+    let d = tempfile::tempdir().unwrap();
+    // Surfels much smaller than a pixel's footprint, as in production: with 3000 the
+    // near field changes from pixel to pixel and neighbours rarely agree.
+    small_cornell(d.path(), 40_000);
+    bake(d.path(), "scene/scene.toml", "out");
+    // Big enough that most pixels are inside a wall, not on its edges.
+    write(
+        &d.path().join("scene"),
+        "front.toml",
+        "[[shot]]\nname = \"small\"\neye = [0, 0, 3.9]\ntarget = [0, 0, 0]\nfov = 39.3\nwidth = 96\nheight = 96\nspp = 1\n",
+    );
+    let render = |out: &str, extra: &[&str]| {
+        std::fs::create_dir_all(d.path().join(out)).unwrap();
+        let mut args = vec!["out", "--shots", "scene/front.toml", "--shot", "small", "-q", "-o", out];
+        args.extend_from_slice(extra);
+        let r = run("gather", &args, d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        let stats: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.path().join(out).join("small.stats.json")).unwrap())
+                .unwrap();
+        let image = image_io::read_exr(&d.path().join(out).join("small.exr")).unwrap();
+        (image.channel("indirect.G").unwrap().to_vec(), stats["interpolated_receivers"].as_u64().unwrap())
+    };
+    // Per receiver, a gathered pixel is gathered exactly as when every one is.
+    let (every, none) = render("every", &["--per-receiver", "--no-interpolation"]);
+    assert_eq!(none, 0);
+    let (loose, loose_count) = render("loose", &["--per-receiver", "--interpolation", "0.1"]);
+    let (tight, tight_count) = render("tight", &["--per-receiver", "--interpolation", "0.01"]);
+    // 96×96 pixels, three quarters of them between gathered neighbours; with 40 k
+    // surfels, a third of those agree within 10 % (at 512² and 100 k, two thirds at 5 %).
+    assert!(loose_count > 2000, "{loose_count} receivers interpolated at 10 %");
+    assert!(tight_count < loose_count, "{tight_count} at 1 % against {loose_count} at 10 %");
+    // Every pixel is either gathered (equal to gathering all) or between its gathered
+    // neighbours: the pixels beside it at even coordinates (tiles are 16 pixels).
+    let value = |img: &[f32], x: usize, y: usize| img[y * 96 + x];
+    let around = |c: usize| if c % 2 == 1 { vec![c - 1, c + 1] } else { vec![c] };
+    for img in [&loose, &tight] {
+        let mut between = 0;
+        for y in 0..96 {
+            for x in 0..96 {
+                let got = value(img, x, y);
+                if got == value(&every, x, y) {
+                    continue;
+                }
+                let neighbours: Vec<f32> = around(y)
+                    .iter()
+                    .flat_map(|&ny| around(x).into_iter().map(move |nx| (nx, ny)))
+                    .map(|(nx, ny)| value(&every, nx, ny))
+                    .collect();
+                let (lo, hi) = neighbours.iter().fold((f32::INFINITY, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+                assert!(
+                    got >= lo * (1.0 - 1e-5) && got <= hi * (1.0 + 1e-5),
+                    "({x}, {y}): {got} outside {neighbours:?}"
+                );
+                between += 1;
+            }
+        }
+        assert!(between > 0);
+    }
+    let mean = |img: &[f32]| img.iter().map(|&v| f64::from(v)).sum::<f64>() / img.len() as f64;
+    let (m_every, m_loose) = (mean(&every), mean(&loose));
+    assert!(((m_loose - m_every) / m_every).abs() < 0.01, "indirect mean {m_loose} against {m_every}");
+    // The default (factorized and interpolated) is deterministic across thread counts.
+    let _ = render("default1", &["--threads", "1"]);
+    let _ = render("default2", &["--threads", "2"]);
+    let bytes = |o: &str| std::fs::read(d.path().join(o).join("small.exr")).unwrap();
+    assert!(bytes("default1") == bytes("default2"), "interpolated output differs between 1 and 2 threads");
+    let r = run("gather", &["out", "--shots", "scene/front.toml", "--interpolation", "2", "-q"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains("--interpolation"), "{}", r.stderr);
+}
+
+#[test]
 fn writes_the_microbuffer_a_pixel_sees() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 2000);

@@ -51,6 +51,14 @@ struct Args {
     /// Gather every receiver alone (overrides scene.toml's `factorized`).
     #[arg(long)]
     per_receiver: bool,
+    /// Interpolated gathering with this tolerance: a receiver between gathered
+    /// neighbours on its surface takes their mean when their irradiance agrees within
+    /// this fraction (0.05: 5 %). Smaller is exacter and slower [default: 0.05].
+    #[arg(long, value_name = "TOL", conflicts_with = "no_interpolation", value_parser = |s: &str| cli::f32_in(s, 0.0, 1.0))]
+    interpolation: Option<f32>,
+    /// Gather every receiver, interpolating none.
+    #[arg(long)]
+    no_interpolation: bool,
     /// Samples per pixel (overrides the shot's spp).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]
     spp: Option<u32>,
@@ -187,12 +195,14 @@ fn body(args: Args) -> anyhow::Result<()> {
                 "filter": format!("{:?}", params.filter),
                 "seed": params.seed,
                 "indirect": tree.is_some(),
+                "interpolation": params.interpolation,
             },
             "seconds": { "load": load_s, "render": render_s, "write": write_s,
                          "gather_thread": stats.gather_thread_s, "shade_thread": stats.shade_thread_s },
             "threads": rayon::current_num_threads(),
             "receivers": g.receivers,
             "receivers_per_pixel": g.receivers as f64 / pixels,
+            "interpolated_receivers": stats.interpolated,
             "nodes_visited_per_receiver": { "mean": g.nodes_visited as f64 / receivers, "max": g.max_nodes_visited },
             "splats": { "cluster": g.cluster_splats, "disk": g.disk_splats, "exact_disk": g.exact_disks, "total": g.splats() },
             "splats_per_second": splats_per_s,
@@ -249,6 +259,11 @@ fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderPa
         light: pbgi::direct_light::SampleCounts { light: g.light_samples, sky: g.sky_samples },
         gather: g.params,
         factorized: g.factorized.map(|parallax| pbgi::factorized::FactorParams { parallax, ..Default::default() }),
+        interpolation: if args.no_interpolation {
+            None
+        } else {
+            Some(args.interpolation.unwrap_or(pbgi::render::DEFAULT_INTERPOLATION_TOLERANCE))
+        },
         seed: args.seed,
     };
     if let Some(v) = args.max_solid_angle {
