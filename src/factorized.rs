@@ -104,8 +104,8 @@ pub struct ReceiverPoint {
     pub position: Vec3,
     pub normal: Vec3,
     pub view_distance: f32,
-    /// The pixel it is seen in: clusters are split in the image, so that a camera move
-    /// keeps a pixel's cluster (module doc).
+    /// The pixel it is seen in, relative to its tile's corner: clusters are split in the
+    /// image, so that a camera move keeps a pixel's cluster (module doc).
     pub pixel: UVec2,
 }
 
@@ -140,7 +140,8 @@ impl ClusterBounds {
 }
 
 /// A receiver cluster: its members (indices into the receivers) and the bounds its cut
-/// is made against.
+/// is made against (those of its members, [`ClusterBounds::of`], kept with them since
+/// the split computed them).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Cluster {
     pub members: Vec<u32>,
@@ -216,9 +217,26 @@ fn split(
     let bounds = ClusterBounds::of(receivers, members);
     let nearest = members.iter().map(|&m| receivers[m as usize].view_distance).fold(f32::INFINITY, f32::min);
     let size = hi - lo;
-    let single_pixel = size.x <= 1 && size.y <= 1;
-    if single_pixel || (members.len() <= params.max_receivers && bounds.radius <= params.parallax * nearest) {
+    if members.len() == 1 || (members.len() <= params.max_receivers && bounds.radius <= params.parallax * nearest) {
         out.push(Cluster { members: members.to_vec(), bounds });
+        return;
+    }
+    if size.x <= 1 && size.y <= 1 {
+        // Receivers of one pixel that are too far apart (a silhouette between parallel
+        // surfaces at several samples per pixel): halved at the median along their
+        // widest world axis.
+        let (plo, phi) = members.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(a, b), &m| {
+            let p = receivers[m as usize].position;
+            (a.min(p), b.max(p))
+        });
+        let axis = (phi - plo).max_position();
+        let mid = members.len() / 2;
+        members.select_nth_unstable_by(mid, |&a, &c| {
+            receivers[a as usize].position[axis].total_cmp(&receivers[c as usize].position[axis]).then(a.cmp(&c))
+        });
+        let (left, right) = members.split_at_mut(mid);
+        split(receivers, left, lo, hi, params, out);
+        split(receivers, right, lo, hi, params, out);
         return;
     }
     // Halve the image side along which the receivers spread farthest in the world (on
@@ -512,8 +530,9 @@ mod tests {
 
     #[test]
     fn normal_buckets_keep_common_normals_off_their_borders_and_bound_their_spread() {
-        // Axis, face-diagonal and cube-diagonal normals, turned by up to 0.05 rad, stay
-        // in their bucket: flat walls of any common orientation are never split.
+        // Axis, face-diagonal and cube-diagonal normals, turned by up to 0.087 rad (a
+        // turn vector in [−0.05, 0.05]³), stay in their bucket: flat walls of any common
+        // orientation are never split.
         let mut rng = crate::rng::Pcg32::for_item(7, &[]);
         for v in (0..27).map(|k| Vec3::new((k % 3) as f32 - 1.0, (k / 3 % 3) as f32 - 1.0, (k / 9) as f32 - 1.0)) {
             if v == Vec3::ZERO {
@@ -577,6 +596,21 @@ mod tests {
     fn clusters_are_bounded_in_size_spread_and_normals() {
         let mut receivers = receivers_near(Vec3::ZERO, Vec3::Z, 0.5, 200);
         receivers.extend(receivers_near(Vec3::new(0.0, 0.0, 0.3), Vec3::X, 0.01, 20));
+        // A curved surface: normals over a hemisphere, in a 10×10 pixel block.
+        receivers.extend((0..100u32).map(|k| {
+            let n = crate::sampling::square_to_cone(
+                glam::Vec2::new((k % 10) as f32 / 10.0 + 0.05, (k / 10) as f32 / 10.0 + 0.05),
+                0.0,
+            );
+            ReceiverPoint { position: n, normal: n, view_distance: 1.0, pixel: UVec2::new(k % 10, k / 10) }
+        }));
+        // One pixel whose many samples hit surfaces far apart (a silhouette).
+        receivers.extend((0..40).map(|k| ReceiverPoint {
+            position: Vec3::new(0.05 * k as f32, 0.0, 2.0),
+            normal: Vec3::Z,
+            view_distance: 1.0,
+            pixel: UVec2::new(3, 3),
+        }));
         let params = FactorParams::default();
         let clusters = cluster_receivers(&receivers, &params);
         let mut seen = vec![false; receivers.len()];

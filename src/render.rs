@@ -18,10 +18,12 @@
 //! (contact shadows, edges, small items). It is the screen-space form of irradiance
 //! interpolation (Ward, Rubinstein and Clear, "A Ray Tracing Solution for Diffuse
 //! Interreflection", SIGGRAPH 1988), with the neighbours' agreement as the error test.
-//! One-sided surfaces seen from behind are black, as Mitsuba's `diffuse` is. Every quantity is finite: misses give the sky's radiance.
+//! One-sided surfaces seen from behind are black, as Mitsuba's `diffuse` is. Every
+//! quantity is finite: misses give the sky's radiance.
 //!
-//! Pixels are independent (their own random stream from the seed and their
-//! coordinates), rendered in 16×16 tiles in parallel: the same bytes on any thread count.
+//! Each pixel has its own random stream (from the seed and its coordinates), and the
+//! 16×16 tiles, rendered in parallel, are independent of each other (clusters and
+//! interpolation stay within a tile): the same bytes on any thread count.
 
 use crate::Rgb;
 use crate::camera::{Camera, Filter, sample_position};
@@ -50,8 +52,9 @@ pub struct RenderParams {
     /// receiver alone.
     pub factorized: Option<FactorParams>,
     /// Interpolated gathering: receivers between gathered neighbours on the same surface
-    /// whose results agree within this relative tolerance take their mean instead of
-    /// gathering ([`gather_receivers`]); `None` gathers every receiver.
+    /// whose irradiances agree within this relative tolerance (and ambient occlusions
+    /// within it absolutely) take their mean instead of gathering
+    /// ([`gather_receivers`]); `None` gathers every receiver.
     pub interpolation: Option<f32>,
     pub seed: u64,
 }
@@ -70,8 +73,9 @@ impl Default for RenderParams {
     }
 }
 
-/// The default tolerance of interpolated gathering (from the Cornell box's error
-/// against time, module doc).
+/// The default tolerance of interpolated gathering. On the Cornell box (512², 4 spp) it
+/// gathers half the receivers, 1.23× faster for +0.03 percentage points of mean
+/// relative error; 0.02 gathered 63 % for the same error, 0.1 gathered 43 % for +0.02.
 pub const DEFAULT_INTERPOLATION_TOLERANCE: f32 = 0.05;
 
 /// What the renderer reads.
@@ -266,8 +270,9 @@ pub fn render(
 }
 
 /// Renders the pixels [x0, x1) × [y0, y1), row-major: every sample's primary hit and
-/// direct light first, then the indirect light of the tile's receivers (alone, or in
-/// clusters when factorized), then the layers.
+/// direct light first, then the indirect light of the tile's receivers (gathered alone
+/// or in clusters when factorized, or interpolated: [`gather_receivers`]), then the
+/// layers.
 #[allow(clippy::too_many_arguments)]
 fn render_tile(
     scene: &SceneRefs<'_>,
@@ -341,11 +346,8 @@ fn render_tile(
                 // the incidence) reuses an earlier sample's receiver.
                 let incidence = hit.shading.dot(-dir).abs().max(0.1);
                 let footprint = 1.5 * hit.t * camera.pixel_angle() / incidence;
-                let reuse = (pixel_first..w.receivers.len() as u32).find(|&r| {
-                    let g = &w.receivers[r as usize];
-                    g.normal.dot(hit.shading) > 0.95
-                        && g.position.distance_squared(hit.position) < footprint * footprint
-                });
+                let reuse = (pixel_first..w.receivers.len() as u32)
+                    .find(|&r| on_same_surface(&w.receivers[r as usize], hit.position, hit.shading, footprint));
                 let receiver = reuse.unwrap_or_else(|| {
                     w.receivers.push(ReceiverPoint {
                         position: hit.position,
@@ -392,8 +394,15 @@ fn render_tile(
     pixels
 }
 
-/// Gathers every receiver of the tile (`size` pixels) into `w.results` (indexed like
-/// `w.receivers`).
+/// Whether receiver `g` lies on the surface through `position` with unit `normal`, as
+/// far as reusing its indirect light goes: normals within 18°, within `reach`.
+#[inline]
+fn on_same_surface(g: &ReceiverPoint, position: Vec3, normal: Vec3, reach: f32) -> bool {
+    g.normal.dot(normal) > 0.95 && g.position.distance_squared(position) < reach * reach
+}
+
+/// Fills `w.results` (indexed like `w.receivers`) with the indirect light of every
+/// receiver of the tile (`size` pixels): gathered, or interpolated.
 ///
 /// With interpolation, the first receivers of every other pixel in x and y (and of the
 /// tile's last row and column) are gathered first, with every second receiver of a
@@ -457,10 +466,8 @@ fn gather_receivers(
                 let a = w.first_of_pixel[(ny * tw + nx) as usize];
                 let same_surface = a != u32::MAX && {
                     let g = &w.receivers[a as usize];
-                    let v = g.position - r.position;
-                    g.normal.dot(r.normal) > 0.95
-                        && v.length_squared() < reach * reach
-                        && r.normal.dot(v).abs() < 0.25 * w.footprints[i]
+                    on_same_surface(g, r.position, r.normal, reach)
+                        && r.normal.dot(g.position - r.position).abs() < 0.25 * w.footprints[i]
                 };
                 if !same_surface {
                     agree = false;

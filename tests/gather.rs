@@ -148,7 +148,7 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
     // Every pixel is either gathered (equal to gathering all) or between its gathered
     // neighbours: the pixels beside it at even coordinates (tiles are 16 pixels).
     let value = |img: &[f32], x: usize, y: usize| img[y * 96 + x];
-    let around = |c: usize| if c % 2 == 1 { vec![c - 1, c + 1] } else { vec![c] };
+    let around = |c: usize| if c % 2 == 1 && c + 1 < 96 { vec![c - 1, c + 1] } else { vec![c] };
     for img in [&loose, &tight] {
         let mut between = 0;
         for y in 0..96 {
@@ -175,8 +175,12 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
     let mean = |img: &[f32]| img.iter().map(|&v| f64::from(v)).sum::<f64>() / img.len() as f64;
     let (m_every, m_loose) = (mean(&every), mean(&loose));
     assert!(((m_loose - m_every) / m_every).abs() < 0.01, "indirect mean {m_loose} against {m_every}");
-    // The default (factorized and interpolated) is deterministic across thread counts.
-    let _ = render("default1", &["--threads", "1"]);
+    // The default (factorized and interpolated, results put back through the gathered
+    // subset's indices) keeps the mean, and is deterministic across thread counts.
+    let (default, default_count) = render("default1", &["--threads", "1"]);
+    assert!(default_count > 1000, "{default_count} receivers interpolated by default");
+    let m_default = mean(&default);
+    assert!(((m_default - m_every) / m_every).abs() < 0.03, "indirect mean {m_default} against {m_every}");
     let _ = render("default2", &["--threads", "2"]);
     let bytes = |o: &str| std::fs::read(d.path().join(o).join("small.exr")).unwrap();
     assert!(bytes("default1") == bytes("default2"), "interpolated output differs between 1 and 2 threads");

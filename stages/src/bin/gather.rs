@@ -48,12 +48,14 @@ struct Args {
     /// [default: scene.toml's `factorized`, else 0.2].
     #[arg(long, value_name = "EPS", conflicts_with = "per_receiver", value_parser = |s: &str| cli::f32_in(s, 1e-4, 1.0))]
     factorized: Option<f32>,
-    /// Gather every receiver alone (overrides scene.toml's `factorized`).
+    /// Gather every receiver alone (overrides scene.toml's `factorized`); with
+    /// `--no-interpolation` too, the classical gather.
     #[arg(long)]
     per_receiver: bool,
     /// Interpolated gathering with this tolerance: a receiver between gathered
     /// neighbours on its surface takes their mean when their irradiance agrees within
-    /// this fraction (0.05: 5 %). Smaller is exacter and slower [default: 0.05].
+    /// this fraction (0.05: 5 %). Smaller is exacter and slower [default: 0.05, the
+    /// library's DEFAULT_INTERPOLATION_TOLERANCE].
     #[arg(long, value_name = "TOL", conflicts_with = "no_interpolation", value_parser = |s: &str| cli::f32_in(s, 0.0, 1.0))]
     interpolation: Option<f32>,
     /// Gather every receiver, interpolating none.
