@@ -190,6 +190,30 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
 }
 
 #[test]
+fn scene_toml_sets_the_interpolation_and_the_command_line_overrides_it() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = small_cornell(d.path(), 20_000);
+    write(
+        &scene,
+        "scene.toml",
+        "[[geometry]]\nobj = \"cornell-box.obj\"\n[bake]\nsurfel_count = 20000\n[gather]\ninterpolation = 0\n",
+    );
+    bake(d.path(), "scene/scene.toml", "out");
+    let interpolated = |extra: &[&str]| {
+        let mut args = vec!["out", "--shots", "scene/shots.toml", "--shot", "small", "-q"];
+        args.extend_from_slice(extra);
+        let r = run("gather", &args, d.path());
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        let stats: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.path().join("out/small.stats.json")).unwrap()).unwrap();
+        (stats["interpolated_receivers"].as_u64().unwrap(), stats["parameters"]["interpolation"].clone())
+    };
+    assert_eq!(interpolated(&[]), (0, serde_json::Value::Null), "interpolation = 0 gathers every receiver");
+    let (count, tolerance) = interpolated(&["--interpolation", "1"]);
+    assert!(count > 0 && tolerance.as_f64() == Some(1.0), "{count} interpolated at {tolerance}");
+}
+
+#[test]
 fn writes_the_microbuffer_a_pixel_sees() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 2000);

@@ -26,7 +26,7 @@ use pbgi::scene::{Scene, Triangles};
 use pbgi::texture::{Texel, Texture};
 use std::path::Path;
 
-pub const VERSION: u32 = 5;
+pub const VERSION: u32 = 6;
 
 #[derive(Clone, Debug, PartialEq, rkyv::Archive, rkyv::Serialize, rkyv::Deserialize)]
 pub struct SceneInfo {
@@ -65,6 +65,8 @@ pub struct StoredGatherSettings {
     pub sky_samples: u32,
     /// Factorized gathering's parallax tolerance; 0 gathers every receiver alone.
     pub factorized: f32,
+    /// Interpolated gathering's tolerance; 0 gathers every receiver (version 6).
+    pub interpolation: f32,
 }
 
 impl StoredGatherSettings {
@@ -76,6 +78,7 @@ impl StoredGatherSettings {
             light_samples: g.light_samples,
             sky_samples: g.sky_samples,
             factorized: g.factorized.unwrap_or(0.0),
+            interpolation: g.interpolation.unwrap_or(0.0),
         }
     }
 
@@ -89,6 +92,7 @@ impl StoredGatherSettings {
             light_samples: self.light_samples,
             sky_samples: self.sky_samples,
             factorized: (self.factorized > 0.0).then_some(self.factorized),
+            interpolation: (self.interpolation > 0.0).then_some(self.interpolation),
         }
     }
 }

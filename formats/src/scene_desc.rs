@@ -70,6 +70,8 @@ pub struct GatherSettings {
     pub sky_samples: u32,
     /// Factorized gathering's parallax tolerance ε; `None` gathers every receiver alone.
     pub factorized: Option<f32>,
+    /// Interpolated gathering's tolerance; `None` gathers every receiver.
+    pub interpolation: Option<f32>,
 }
 
 impl Default for GatherSettings {
@@ -80,6 +82,7 @@ impl Default for GatherSettings {
             light_samples: r.light.light,
             sky_samples: r.light.sky,
             factorized: r.factorized.map(|f| f.parallax),
+            interpolation: r.interpolation,
         }
     }
 }
@@ -414,7 +417,18 @@ fn gather(t: &TableReader<'_, '_>) -> Result<GatherSettings, DescError> {
     if let Some(v) = t.f32_in("factorized", 0.0, 1.0)? {
         g.factorized = (v > 0.0).then_some(v);
     }
-    t.finish(&["max_solid_angle", "resolution", "near_field", "light_samples", "sky_samples", "factorized"])?;
+    if let Some(v) = t.f32_in("interpolation", 0.0, 1.0)? {
+        g.interpolation = (v > 0.0).then_some(v);
+    }
+    t.finish(&[
+        "max_solid_angle",
+        "resolution",
+        "near_field",
+        "light_samples",
+        "sky_samples",
+        "factorized",
+        "interpolation",
+    ])?;
     Ok(g)
 }
 
@@ -509,6 +523,7 @@ sky_samples = 0
 [gather]
 max_solid_angle = 0.01
 resolution = 24
+interpolation = 0
 "#;
         let d = parse(src).unwrap();
         assert_eq!(d.name, "demo");
@@ -531,6 +546,8 @@ resolution = 24
         assert_eq!(d.surfelize.seed, 7);
         assert_eq!((d.bake.seed, d.bake.counts.light, d.bake.counts.sky), (7, 32, 0));
         assert_eq!((d.gather.params.max_solid_angle, d.gather.params.resolution), (0.01, 24));
+        assert_eq!(d.gather.interpolation, None, "interpolation = 0 gathers every receiver");
+        assert_eq!(parse(MINIMAL).unwrap().gather.interpolation, Some(pbgi::render::DEFAULT_INTERPOLATION_TOLERANCE));
     }
 
     fn err(src: &str) -> DescError {
@@ -577,6 +594,7 @@ resolution = 24
             ("[materials.g]\nkind = \"dielectric\"\nior = nan\n", 5, "materials.g.ior"),
             ("[gather]\nresolution = 1\n", 4, "gather.resolution"),
             ("[gather]\nmax_solid_angel = 0.1\n", 4, "gather.max_solid_angel"),
+            ("[gather]\ninterpolation = 1.5\n", 4, "gather.interpolation"),
         ];
         for (tail, line, key) in cases {
             let e = err(&format!("{MINIMAL}{tail}"));

@@ -22,7 +22,7 @@ use xxhash_rust::xxh3::xxh3_64;
 
 /// (kind, version the hash was recorded at, xxh3-64 of the canonical bytes).
 const FROZEN: &[(ArchiveKind, u32, u64)] = &[
-    (ArchiveKind::Scene, 5, 0x5254bc6249aebf02),
+    (ArchiveKind::Scene, 6, 0x204e34cd57c0b448),
     (ArchiveKind::Surfels, 1, 0xae6e4185ba799c17),
     (ArchiveKind::Direct, 1, 0x2cfdb1a05388404f),
     (ArchiveKind::Tree, 1, 0xa131702de5496aa8),
@@ -98,6 +98,7 @@ fn canonical_bytes(kind: ArchiveKind) -> Vec<u8> {
                 light_samples: 4,
                 sky_samples: 16,
                 factorized: 0.05,
+                interpolation: 0.05,
             };
             let contents = SceneContents { scene: &scene, bvh_nodes: &nodes, settings, gather, info };
             scene_archive::build(&contents, fp, "scene = \"x\"\n", &provenance(), "tripwire", "0").unwrap().to_bytes()

@@ -54,8 +54,8 @@ struct Args {
     per_receiver: bool,
     /// Interpolated gathering with this tolerance: a receiver between gathered
     /// neighbours on its surface takes their mean when their irradiance agrees within
-    /// this fraction (0.05: 5 %). Smaller is exacter and slower [default: 0.05, the
-    /// library's DEFAULT_INTERPOLATION_TOLERANCE].
+    /// this fraction (0.05: 5 %). Smaller is exacter and slower [default: scene.toml's
+    /// `interpolation`, else 0.05].
     #[arg(long, value_name = "TOL", conflicts_with = "no_interpolation", value_parser = |s: &str| cli::f32_in(s, 0.0, 1.0))]
     interpolation: Option<f32>,
     /// Gather every receiver, interpolating none.
@@ -261,11 +261,7 @@ fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderPa
         light: pbgi::direct_light::SampleCounts { light: g.light_samples, sky: g.sky_samples },
         gather: g.params,
         factorized: g.factorized.map(|parallax| pbgi::factorized::FactorParams { parallax, ..Default::default() }),
-        interpolation: if args.no_interpolation {
-            None
-        } else {
-            Some(args.interpolation.unwrap_or(pbgi::render::DEFAULT_INTERPOLATION_TOLERANCE))
-        },
+        interpolation: if args.no_interpolation { None } else { args.interpolation.or(g.interpolation) },
         seed: args.seed,
     };
     if let Some(v) = args.max_solid_angle {
