@@ -28,6 +28,19 @@ fn small_cornell(dir: &Path, surfels: u32) -> PathBuf {
     scene
 }
 
+/// Renders shot `small` of `shots` from the bake in `dir/out` into `dir/OUT` with the
+/// `extra` flags; returns its EXR and its stats.json.
+fn render_small(dir: &Path, shots: &str, out: &str, extra: &[&str]) -> (image_io::ChannelImage, serde_json::Value) {
+    std::fs::create_dir_all(dir.join(out)).unwrap();
+    let mut args = vec!["out", "--shots", shots, "--shot", "small", "-q", "-o", out];
+    args.extend_from_slice(extra);
+    let r = run("gather", &args, dir);
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let stats =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(out).join("small.stats.json")).unwrap()).unwrap();
+    (image_io::read_exr(&dir.join(out).join("small.exr")).unwrap(), stats)
+}
+
 #[test]
 fn renders_every_layer_finite_and_the_same_bytes_whatever_the_thread_count() {
     let d = tempfile::tempdir().unwrap();
@@ -79,16 +92,9 @@ fn factorized_gather_is_deterministic_close_to_per_receiver_and_reports_its_clus
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 3000);
     bake(d.path(), "scene/scene.toml", "out");
-    let render = |out: &str, extra: &[&str]| {
-        std::fs::create_dir_all(d.path().join(out)).unwrap();
-        let mut args = vec!["out", "--shots", "scene/shots.toml", "--shot", "small", "-q", "-o", out];
-        args.extend_from_slice(extra);
-        let r = run("gather", &args, d.path());
-        assert_eq!(r.status, 0, "{}", r.stderr);
-        image_io::read_exr(&d.path().join(out).join("small.exr")).unwrap()
-    };
+    let render = |out: &str, extra: &[&str]| render_small(d.path(), "scene/shots.toml", out, extra).0;
     let alone = render("alone", &["--per-receiver"]);
-    let shared1 = render("f1", &["--factorized", "0.1", "--threads", "1"]);
+    let (shared1, stats) = render_small(d.path(), "scene/shots.toml", "f1", &["--factorized", "0.1", "--threads", "1"]);
     let _ = render("f2", &["--factorized", "0.1", "--threads", "2"]);
     let bytes = |o: &str| std::fs::read(d.path().join(o).join("small.exr")).unwrap();
     assert!(bytes("f1") == bytes("f2"), "factorized output differs between 1 and 2 threads");
@@ -100,8 +106,6 @@ fn factorized_gather_is_deterministic_close_to_per_receiver_and_reports_its_clus
     };
     let (a, f) = (mean(&alone), mean(&shared1));
     assert!(a > 0.0 && ((f - a) / a).abs() < 0.05, "indirect mean per receiver {a}, factorized {f}");
-    let stats: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.path().join("f1/small.stats.json")).unwrap()).unwrap();
     let fs = &stats["factorized"];
     assert!(fs["clusters"].as_u64().unwrap() > 0, "{stats}");
     assert!(fs["receivers_per_cluster"].as_f64().unwrap() > 1.0, "{stats}");
@@ -125,15 +129,7 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
         "[[shot]]\nname = \"small\"\neye = [0, 0, 3.9]\ntarget = [0, 0, 0]\nfov = 39.3\nwidth = 96\nheight = 96\nspp = 1\n",
     );
     let render = |out: &str, extra: &[&str]| {
-        std::fs::create_dir_all(d.path().join(out)).unwrap();
-        let mut args = vec!["out", "--shots", "scene/front.toml", "--shot", "small", "-q", "-o", out];
-        args.extend_from_slice(extra);
-        let r = run("gather", &args, d.path());
-        assert_eq!(r.status, 0, "{}", r.stderr);
-        let stats: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.path().join(out).join("small.stats.json")).unwrap())
-                .unwrap();
-        let image = image_io::read_exr(&d.path().join(out).join("small.exr")).unwrap();
+        let (image, stats) = render_small(d.path(), "scene/front.toml", out, extra);
         (image.channel("indirect.G").unwrap().to_vec(), stats["interpolated_receivers"].as_u64().unwrap())
     };
     // Per receiver, a gathered pixel is gathered exactly as when every one is.
@@ -200,12 +196,7 @@ fn scene_toml_sets_the_interpolation_and_the_command_line_overrides_it() {
     );
     bake(d.path(), "scene/scene.toml", "out");
     let interpolated = |extra: &[&str]| {
-        let mut args = vec!["out", "--shots", "scene/shots.toml", "--shot", "small", "-q"];
-        args.extend_from_slice(extra);
-        let r = run("gather", &args, d.path());
-        assert_eq!(r.status, 0, "{}", r.stderr);
-        let stats: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.path().join("out/small.stats.json")).unwrap()).unwrap();
+        let (_, stats) = render_small(d.path(), "scene/shots.toml", "out", extra);
         (stats["interpolated_receivers"].as_u64().unwrap(), stats["parameters"]["interpolation"].clone())
     };
     assert_eq!(interpolated(&[]), (0, serde_json::Value::Null), "interpolation = 0 gathers every receiver");
