@@ -87,8 +87,9 @@ struct Baked {
 fn bake_for_gather(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, count: u64) -> Baked {
     let started = Instant::now();
     let params = SurfelizeParams { density: SurfelDensity::Count(count), ..SurfelizeParams::default() };
-    let (surfels, _) = surfelize(scene.mesh.view(), &Shading::new(&scene.materials, &[]), &params, &PhaseTimer::new())
-        .expect("surfelize");
+    let (surfels, _) =
+        surfelize(scene.mesh.view(), Some(caster), &Shading::new(&scene.materials, &[]), &params, &PhaseTimer::new())
+            .expect("surfelize");
     let lights = pbgi::direct_light::LightSet::collect(scene.mesh.view(), &scene.materials, &scene.lights);
     let bake = pbgi::bake::BakeParams { counts: pbgi::direct_light::SampleCounts { light: 8, sky: 8 }, seed: 1 };
     let (direct, _) =
@@ -367,6 +368,8 @@ fn main() {
     // footprint average, a third of the stage's time at 1 M surfels.
     let texture_views = loaded.scene.texture_views();
     let textured = Shading::new(&loaded.scene.materials, &texture_views);
+    let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view())
+        .with_cutouts(&loaded.scene.materials, &texture_views);
     // Surfelize throughput.
     let mut last = None;
     // PBGI_BENCH_QUICK=1 skips the 10 M clouds (and so the 10 M open timings).
@@ -377,7 +380,7 @@ fn main() {
         let mut phases = String::new();
         for _ in 0..runs {
             let timer = PhaseTimer::new();
-            let (r, s) = time(|| surfelize(loaded.scene.mesh.view(), &textured, &params, &timer));
+            let (r, s) = time(|| surfelize(loaded.scene.mesh.view(), Some(&caster), &textured, &params, &timer));
             times.push(s);
             phases = timer.report();
             last = Some(r.expect("surfelize succeeds"));
@@ -455,12 +458,12 @@ fn main() {
         let params = SurfelizeParams { density: SurfelDensity::Count(1_000_000), ..SurfelizeParams::default() };
         let (cloud, _) = surfelize(
             loaded.scene.mesh.view(),
+            Some(&caster),
             &Shading::new(&loaded.scene.materials, &[]),
             &params,
             &PhaseTimer::new(),
         )
         .expect("surfelize");
-        let caster = pbgi::raycast::RayCaster::new(&built.nodes, loaded.scene.mesh.view());
         let lights = pbgi::direct_light::LightSet::collect(
             loaded.scene.mesh.view(),
             &loaded.scene.materials,

@@ -8,9 +8,14 @@
 //!    Where faces coincide (one face given twice, triangulated differently: same plane,
 //!    same facing, overlapping; [`triangle::coincident_pairs`]), the later face's
 //!    candidates inside the earlier one are dropped and the overlap's area is counted
-//!    once, so such a region is sampled and weighted like any other.
+//!    once, so such a region is sampled and weighted like any other. Where two solids
+//!    touch (faces back to back in one plane, [`triangle::contact_pairs`]) and one of
+//!    the faces looks into a closed solid, both give way there and A leaves them out:
+//!    neither can be seen from anywhere (a box's bottom on the floor).
 //! 2. Weighted sample elimination ([`crate::sample_elimination`]) thins M = k·N
 //!    candidates (k = `candidate_ratio`) to N with Poisson-disk spacing.
+//!    Survivors inside a closed solid (every probe from them meets the back of a
+//!    one-sided face: the floor under a box sunk into it) go, each with its A/N.
 //! 3. Each survivor becomes a surfel of area A/N (equal-area disks whose areas sum to the
 //!    surface area, as in Christensen 2008 §3), with the interpolated shading normal, the
 //!    triangle's material and that material's reflectance — for a textured material the
@@ -22,8 +27,10 @@
 //! function of the triangles, the materials and the parameters.
 
 use crate::Rgb;
+use crate::material::Material;
 use crate::morton;
 use crate::progress::Progress;
+use crate::raycast::RayCaster;
 use crate::rng::{Pcg32, mix64};
 use crate::sample_elimination::{self, CellSortedPoints, EliminationParams};
 use crate::sampling::{r2, square_to_triangle};
@@ -124,6 +131,11 @@ pub struct SurfelizeStats {
     /// Area that coincident faces (one face given twice, triangulated differently)
     /// counted twice, left out of A ([`triangle::coincident_overlap`]).
     pub coincident_area: f64,
+    /// Area of faces hidden back to back where two solids touch (both faces counted),
+    /// left out of A ([`triangle::contact_pairs`]).
+    pub contact_area: f64,
+    /// Surfels dropped for lying inside a closed solid ([`buried`]), each with its A/N.
+    pub buried: u64,
     /// Radius of every surfel, √(A / πN).
     pub surfel_radius: f32,
     /// Poisson-disk spacing radius of the target density.
@@ -195,8 +207,51 @@ fn surfel_reflectances(
 }
 
 /// Samples surfels over `tris`; see the module documentation.
+/// Whether contact `o` is hidden: the ray along either face's normal from inside the
+/// overlap meets a back face first, so that this side lies inside a closed solid. The
+/// two sides of a zero-thickness wall both look out, and stay.
+fn hidden_contact(caster: &RayCaster<'_>, tris: Triangles<'_>, o: &triangle::PlaneOverlap) -> bool {
+    let Some(n) = triangle::geometric_normal(&tris.positions[o.later as usize]) else { return false };
+    [n, -n].into_iter().any(|d| {
+        let origin = crate::raycast::offset_ray_origin(o.point, d);
+        caster.surface_hit(origin, d).is_some_and(|hit| !hit.front)
+    })
+}
+
+/// Whether a surfel at `p` on a face of normal `n` lies inside a closed solid (the floor
+/// under a box sunk into it): every probe, along `n` and in two rings of eight at 45°
+/// and 80° from it, meets the back of a one-sided face first. Such a surfel is never seen, but it would
+/// stand black behind the solid in every microbuffer, as one more layer to share the
+/// texels the solid's outline cuts (the Cornell box's large box stands 1 cm into the
+/// floor). All must agree, so that a face with its winding flipped (a canopy facing up
+/// over the floor), or a gap in a wall, does not cost the surface in front of it its
+/// surfels: a hole lets light through, a surfel too many only dims a little. Cut-outs
+/// count as open where `caster` knows the masks.
+fn buried(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, n: Vec3) -> bool {
+    let (t, b) = crate::sampling::orthonormal_basis(n);
+    let origin = crate::raycast::offset_ray_origin(p, n);
+    let inside = |d: Vec3| {
+        caster
+            .surface_hit(origin, d)
+            .is_some_and(|hit| !hit.front && !materials.get(hit.material as usize).is_some_and(|m| m.two_sided))
+    };
+    // The normal first (it settles almost every surfel), then rings at 45° and 80°.
+    inside(n)
+        && [(45f32, 0f32), (80.0, 22.5)].into_iter().all(|(polar, turn)| {
+            let (sin, cos) = polar.to_radians().sin_cos();
+            (0..8).all(|k| {
+                let (sa, ca) = (turn + 45.0 * k as f32).to_radians().sin_cos();
+                inside(cos * n + sin * (ca * t + sa * b))
+            })
+        })
+}
+
+/// Samples `tris` into surfels. `caster` (a BVH over the same triangles, in the same
+/// order) lets faces hidden where two solids touch, and surfels inside closed solids,
+/// give way; without it they stay.
 pub fn surfelize(
     tris: Triangles<'_>,
+    caster: Option<&RayCaster<'_>>,
     shading: &Shading<'_>,
     params: &SurfelizeParams,
     progress: &dyn Progress,
@@ -220,7 +275,21 @@ pub fn surfelize(
     // whose floor was given twice. Its later copy gives way below, and A counts it once.
     let coincident = triangle::coincident_pairs(tris.positions);
     let coincident_area = coincident.iter().map(|p| p.2).sum::<f64>().min(0.5 * total_area);
-    let surface_area = total_area - coincident_area;
+    // Two solids touching (a box standing on the floor) have faces back to back in one
+    // plane, and where one of them looks into a closed solid, neither can be seen from
+    // anywhere. Their surfels would still crowd every microbuffer texel the contact
+    // falls in, as a third and fourth layer behind the box (black: no light reaches
+    // them), and dim what lies beside it: the Cornell box's indirect light came out
+    // 0.7 % darker with them. So both give way, and A leaves them out.
+    let contacts: Vec<triangle::PlaneOverlap> = match caster {
+        Some(c) => triangle::contact_pairs(tris.positions).into_iter().filter(|o| hidden_contact(c, tris, o)).collect(),
+        None => Vec::new(),
+    };
+    let contact_area = 2.0 * contacts.iter().map(|o| o.area).sum::<f64>();
+    let surface_area = total_area - coincident_area - contact_area;
+    if !(surface_area > 0.0) {
+        return Err(SurfelizeError::NoArea);
+    }
     let mut target = surfel_count(params.density, surface_area)?;
     let candidates_wanted = ((target as f64) * f64::from(params.candidate_ratio)).ceil() as u64;
 
@@ -280,15 +349,20 @@ pub fn surfelize(
     // cut-out mask removes, the candidates go and the surface they stood for with them,
     // so the target count and the disk area follow the area that remains.
     let mut removed = vec![false; total];
-    let mut earlier_faces: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
+    // The faces each face gives way to inside their outline.
+    let mut hiders: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
     for &(later, first_face, _) in &coincident {
-        earlier_faces.entry(later).or_default().push(first_face);
+        hiders.entry(later).or_default().push(first_face);
     }
-    for (&later, firsts) in &earlier_faces {
-        let t = later as usize;
+    for o in &contacts {
+        hiders.entry(o.later).or_default().push(o.earlier);
+        hiders.entry(o.earlier).or_default().push(o.later);
+    }
+    for (&face, others) in &hiders {
+        let t = face as usize;
         for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
             removed[i] =
-                firsts.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], cand_position[i]));
+                others.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], cand_position[i]));
         }
     }
     let mut kept_count = removed.par_iter().filter(|&&r| !r).count();
@@ -356,9 +430,26 @@ pub fn surfelize(
     let kept = sample_elimination::eliminate(&points, target as usize, &elim, &|n| progress.advance(n));
     let tiles = sample_elimination::tile_ranges(&keys).len() as u64;
 
+    // Each survivor stands for A/N of the surface, so that a surfel inside a solid goes
+    // with its share (the radius stays) and the count falls short of the target.
+    let radius = (total_area / (std::f64::consts::PI * kept.len().max(1) as f64)).sqrt() as f32;
+    let before_burial = kept.len();
+    let kept: Vec<u32> = match caster {
+        Some(c) => {
+            progress.phase("buried", kept.len() as u64);
+            kept.into_par_iter()
+                .filter(|&s| {
+                    let ti = sorted_triangles[s as usize] as usize;
+                    !buried(c, materials, sorted_positions[s as usize], geometric[ti])
+                })
+                .collect()
+        }
+        None => kept,
+    };
+    let buried_count = (before_burial - kept.len()) as u64;
+
     // 3. Surfels from the survivors.
     progress.phase("surfels", kept.len() as u64);
-    let radius = (total_area / (std::f64::consts::PI * kept.len().max(1) as f64)).sqrt() as f32;
     let normal = |s: usize| {
         let ti = sorted_triangles[s] as usize;
         let shading = triangle::interpolate(&tris.normals[ti], bary_of(ti, cand_index[s] as usize)).normalize_or_zero();
@@ -392,6 +483,8 @@ pub fn surfelize(
         surfels: out.len() as u64,
         total_area,
         coincident_area,
+        contact_area,
+        buried: buried_count,
         surfel_radius: radius,
         r_max,
     };
@@ -453,7 +546,7 @@ mod tests {
         let mut mesh = TriangleMesh::default();
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
         let params = SurfelizeParams { density: SurfelDensity::Count(1000), seed: 5, candidate_ratio: 4.0 };
-        let (s, stats) = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
+        let (s, stats) = surfelize(mesh.view(), None, &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
         assert_eq!(s.len(), 1000);
         assert_eq!(stats.candidates, 4000);
         let disk_area: f64 = s.radius.iter().map(|&r| std::f64::consts::PI * f64::from(r * r)).sum();
@@ -489,7 +582,7 @@ mod tests {
         m.diffuse_texture = Some(0);
         let materials = [m.clone()];
         let params = SurfelizeParams { density: SurfelDensity::Count(2000), seed: 3, candidate_ratio: 4.0 };
-        let (s, _) = surfelize(mesh.view(), &Shading::new(&materials, &textures), &params, &Silent).unwrap();
+        let (s, _) = surfelize(mesh.view(), None, &Shading::new(&materials, &textures), &params, &Silent).unwrap();
         assert_eq!(s.len(), 2000);
         // Away from the edge and the wrapped border (by the disk's radius plus the half
         // texel bilinear filtering reaches) a disk sees one colour.
@@ -514,7 +607,7 @@ mod tests {
         let mut cut = m.clone();
         cut.alpha_texture = Some(1);
         let materials = [cut];
-        let (s, stats) = surfelize(mesh.view(), &Shading::new(&materials, &textures), &params, &Silent).unwrap();
+        let (s, stats) = surfelize(mesh.view(), None, &Shading::new(&materials, &textures), &params, &Silent).unwrap();
         // Three quarters of the area remain: 1500 surfels whose disks cover 0.75 m².
         assert!((s.len() as i64 - 1500).abs() <= 15, "{} surfels", s.len());
         assert!(s.position.iter().all(|p| p.y <= 0.75 + 1e-4), "a surfel on the cut-away part");
@@ -530,7 +623,7 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
         quad(&mut mesh, Vec3::new(2.0, 0.0, 0.0), Vec3::X * 3.0, Vec3::Y, 1);
         let params = SurfelizeParams { density: SurfelDensity::Count(4000), seed: 2, candidate_ratio: 4.0 };
-        let (s, _) = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
+        let (s, _) = surfelize(mesh.view(), None, &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
         let red = s.material.iter().filter(|&&m| m == 1).count();
         assert!((red as f64 / 4000.0 - 0.75).abs() < 0.01, "{red}");
         assert!(s.reflectance.iter().zip(&s.material).all(|(r, &m)| (m == 1) == (r.y < 0.2)));
@@ -542,7 +635,7 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X * 2.0, Vec3::Y * 2.0, 0);
         let r = 0.05f32;
         let params = SurfelizeParams { density: SurfelDensity::Radius(r), seed: 1, candidate_ratio: 3.0 };
-        let (s, stats) = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
+        let (s, stats) = surfelize(mesh.view(), None, &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
         let expected = (4.0 / (std::f64::consts::PI * 0.0025)).round() as usize;
         assert_eq!(s.len(), expected);
         assert!((stats.surfel_radius - r).abs() < 1e-3 * r);
@@ -554,15 +647,20 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Z, 0);
         quad(&mut mesh, Vec3::ZERO, Vec3::Y, Vec3::X, 1);
         let p = SurfelizeParams { density: SurfelDensity::Count(3000), seed: 11, candidate_ratio: 4.0 };
-        let a = surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &p, &Silent).unwrap().0;
+        let a = surfelize(mesh.view(), None, &Shading::new(&two_materials(), &[]), &p, &Silent).unwrap().0;
         let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let b =
-            one_thread.install(|| surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &p, &Silent).unwrap().0);
+        let b = one_thread
+            .install(|| surfelize(mesh.view(), None, &Shading::new(&two_materials(), &[]), &p, &Silent).unwrap().0);
         assert_eq!(a, b);
-        let c =
-            surfelize(mesh.view(), &Shading::new(&two_materials(), &[]), &SurfelizeParams { seed: 12, ..p }, &Silent)
-                .unwrap()
-                .0;
+        let c = surfelize(
+            mesh.view(),
+            None,
+            &Shading::new(&two_materials(), &[]),
+            &SurfelizeParams { seed: 12, ..p },
+            &Silent,
+        )
+        .unwrap()
+        .0;
         assert_ne!(a.position, c.position);
     }
 
@@ -593,8 +691,14 @@ mod tests {
         quad(&mut mesh, Vec3::ZERO, Vec3::X, Vec3::Y, 0);
         let m = two_materials();
         let run = |density| {
-            surfelize(mesh.view(), &Shading::new(&m, &[]), &SurfelizeParams { density, ..Default::default() }, &Silent)
-                .map(|_| ())
+            surfelize(
+                mesh.view(),
+                None,
+                &Shading::new(&m, &[]),
+                &SurfelizeParams { density, ..Default::default() },
+                &Silent,
+            )
+            .map(|_| ())
         };
         assert_eq!(run(SurfelDensity::Count(0)), Err(SurfelizeError::ZeroCount));
         assert!(matches!(run(SurfelDensity::Radius(f32::NAN)), Err(SurfelizeError::BadRadius { .. })));
@@ -602,8 +706,80 @@ mod tests {
         assert!(matches!(run(SurfelDensity::Radius(1e-7)), Err(SurfelizeError::TooMany { .. })));
         let empty = TriangleMesh::default();
         assert_eq!(
-            surfelize(empty.view(), &Shading::new(&m, &[]), &SurfelizeParams::default(), &Silent).map(|_| ()),
+            surfelize(empty.view(), None, &Shading::new(&m, &[]), &SurfelizeParams::default(), &Silent).map(|_| ()),
             Err(SurfelizeError::NoArea)
         );
+    }
+
+    /// A closed unit box with outward faces, its bottom at height `y0`, corner at (x0, z0).
+    fn unit_box(mesh: &mut TriangleMesh, x0: f32, y0: f32, z0: f32) {
+        let o = Vec3::new(x0, y0, z0);
+        let (x, y, z) = (Vec3::X, Vec3::Y, Vec3::Z);
+        quad(mesh, o, x, z, 0); // bottom, facing −y
+        quad(mesh, o + y, z, x, 0); // top
+        quad(mesh, o, y, x, 0); // z = z0, facing −z
+        quad(mesh, o + z, x, y, 0); // z = z0 + 1
+        quad(mesh, o, z, y, 0); // x = x0, facing −x
+        quad(mesh, o + x, y, z, 0); // x = x0 + 1
+    }
+
+    /// Surfelizes `mesh` with a BVH over it (the triangles in BVH order, as the stage
+    /// has them).
+    fn surfelize_with_bvh(mesh: &TriangleMesh, count: u64) -> (SurfelColumns, SurfelizeStats) {
+        let built = crate::raycast::build(&mesh.positions);
+        let mesh = mesh.permuted(&built.order);
+        let caster = RayCaster::new(&built.nodes, mesh.view());
+        let params = SurfelizeParams { density: SurfelDensity::Count(count), seed: 3, candidate_ratio: 3.0 };
+        surfelize(mesh.view(), Some(&caster), &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap()
+    }
+
+    #[test]
+    fn faces_where_solids_touch_and_surfels_inside_solids_get_none() {
+        // A 6×6 floor at y = 0, a box standing on it (its bottom in the floor's plane,
+        // facing down) and a box sunk 0.1 into it (the floor runs through its inside).
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::new(-3.0, 0.0, -3.0), Vec3::Z * 6.0, Vec3::X * 6.0, 0);
+        unit_box(&mut mesh, -2.0, 0.0, -0.5);
+        unit_box(&mut mesh, 1.0, -0.1, -0.5);
+        let inside = |p: Vec3, x0: f32| p.x > x0 && p.x < x0 + 1.0 && p.z > -0.5 && p.z < 0.5;
+        let (s, stats) = surfelize_with_bvh(&mesh, 40_000);
+        // Nothing on the floor under either box, nor on the standing box's bottom.
+        let on_floor = |k: usize| s.position[k].y.abs() < 1e-5;
+        for k in 0..s.len() {
+            let p = s.position[k];
+            assert!(!(on_floor(k) && (inside(p, -2.0) || inside(p, 1.0))), "a surfel under a box at {p}");
+        }
+        // The standing box's bottom and the floor under it (1 each), in A's stead.
+        assert!((stats.contact_area - 2.0).abs() < 1e-6, "{}", stats.contact_area);
+        // The floor inside the sunk box, its A/N share per surfel.
+        let share = std::f64::consts::PI * f64::from(stats.surfel_radius).powi(2);
+        let buried_area = stats.buried as f64 * share;
+        assert!((buried_area - 1.0).abs() < 0.05, "buried {} surfels, {buried_area:.3} of area", stats.buried);
+        // The floor around the boxes keeps its density: 34 of its 36 units of area are
+        // open, less the 0.4 sunk box sides below it, which stay (seen from below).
+        let floor = (0..s.len()).filter(|&k| on_floor(k) && s.normal[k].y > 0.5).count() as f64 * share;
+        assert!((floor - 34.0).abs() < 0.3, "{floor}");
+        // Without a BVH nothing gives way.
+        let params = SurfelizeParams { density: SurfelDensity::Count(40_000), seed: 3, candidate_ratio: 3.0 };
+        let (_, plain) = surfelize(mesh.view(), None, &Shading::new(&two_materials(), &[]), &params, &Silent).unwrap();
+        assert_eq!((plain.contact_area, plain.buried), (0.0, 0));
+    }
+
+    #[test]
+    fn a_zero_thickness_wall_keeps_both_sides_and_a_table_or_canopy_keeps_the_floor_under_it() {
+        // Two coincident faces back to back in open space (both sides of one sheet), and
+        // a floor under a one-sided table top facing down: all of it can be seen.
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::new(0.0, 0.0, 0.0), Vec3::X, Vec3::Y, 0);
+        quad(&mut mesh, Vec3::new(0.0, 0.0, 0.0), Vec3::Y, Vec3::X, 0);
+        quad(&mut mesh, Vec3::new(3.0, 0.0, 0.0), Vec3::Z * 2.0, Vec3::X * 2.0, 0);
+        quad(&mut mesh, Vec3::new(3.5, 0.7, 0.5), Vec3::X, Vec3::Z, 0);
+        // And a canopy with its winding flipped (facing up) over another floor: every
+        // ray up meets its back, but the floor is seen from the side.
+        quad(&mut mesh, Vec3::new(7.0, 0.0, 0.0), Vec3::Z * 2.0, Vec3::X * 2.0, 0);
+        quad(&mut mesh, Vec3::new(6.8, 0.3, -0.2), Vec3::Z * 2.4, Vec3::X * 2.4, 0);
+        let (s, stats) = surfelize_with_bvh(&mesh, 20_000);
+        assert_eq!((stats.contact_area, stats.buried), (0.0, 0));
+        assert_eq!(s.len(), 20_000);
     }
 }

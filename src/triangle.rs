@@ -83,11 +83,8 @@ pub fn interpolate2(v: &[Vec2; 3], b: Vec2) -> Vec2 {
 /// Area counted twice by coincident faces: the total over pairs of triangles that lie
 /// in one plane, face the same way and overlap, of their overlap's area (a face given
 /// twice with different triangulations, which [`duplicates`] cannot see). Faces that
-/// face opposite ways are two surfaces (a zero-thickness wall) and are not counted.
-/// Planes match to 1e-4 in the normal and 1e-6 of the scene's extent in offset.
-/// Triangles of one plane are swept along an axis, so that only pairs whose bounds
-/// overlap are clipped against each other (Sutherland–Hodgman, exact for convex
-/// polygons); with three or more layers the pairs overcount.
+/// face opposite ways are two surfaces (a zero-thickness wall, or two solids touching:
+/// [`contact_pairs`]) and are not counted.
 pub fn coincident_overlap(positions: &[[Vec3; 3]]) -> f64 {
     coincident_pairs(positions).iter().map(|p| p.2).sum()
 }
@@ -95,6 +92,35 @@ pub fn coincident_overlap(positions: &[[Vec3; 3]]) -> f64 {
 /// The pairs of [`coincident_overlap`]: (later triangle, earlier triangle, overlap area),
 /// sorted, so that the later face of each pair can give way to the earlier one.
 pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
+    plane_overlaps(positions).into_iter().filter(|o| o.same_facing).map(|o| (o.later, o.earlier, o.area)).collect()
+}
+
+/// The pairs of triangles that lie in one plane, face opposite ways and overlap: the
+/// two sides of a zero-thickness wall, or two solids touching (a box's bottom on the
+/// floor, where neither face can ever be seen), sorted by (later, earlier).
+pub fn contact_pairs(positions: &[[Vec3; 3]]) -> Vec<PlaneOverlap> {
+    plane_overlaps(positions).into_iter().filter(|o| !o.same_facing).collect()
+}
+
+/// Two triangles of one plane that overlap.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneOverlap {
+    pub later: u32,
+    pub earlier: u32,
+    /// Area of the overlap.
+    pub area: f64,
+    /// A point inside the overlap (its vertices' mean).
+    pub point: Vec3,
+    /// Whether the two face the same way (one face given twice) or opposite ways.
+    pub same_facing: bool,
+}
+
+/// Every pair of triangles that lie in one plane (either facing) and overlap by more
+/// than rounding. Planes match to 1e-4 in the normal and 1e-6 of the scene's extent in
+/// offset. Triangles of one plane are swept along an axis, so that only pairs whose
+/// bounds overlap are clipped against each other (Sutherland–Hodgman, exact for convex
+/// polygons); with three or more layers the pairs overcount.
+fn plane_overlaps(positions: &[[Vec3; 3]]) -> Vec<PlaneOverlap> {
     use std::collections::HashMap;
     let extent = positions
         .iter()
@@ -102,7 +128,9 @@ pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
         .filter(|p| p.is_finite())
         .fold(0.0f64, |m, p| m.max(f64::from(p.abs().max_element())))
         .max(f64::MIN_POSITIVE);
-    let mut planes: HashMap<[i64; 4], Vec<usize>> = HashMap::new();
+    // A plane and its flip share one key (the first non-zero normal component made
+    // positive); each triangle remembers which way it faces.
+    let mut planes: HashMap<[i64; 4], Vec<(usize, bool)>> = HashMap::new();
     for (t, v) in positions.iter().enumerate() {
         if is_degenerate(v) {
             continue;
@@ -116,7 +144,9 @@ pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
             (n.z * 1e4).round() as i64,
             (offset * 1e6).round() as i64,
         ];
-        planes.entry(key).or_default().push(t);
+        let leading = key[..3].iter().copied().find(|&c| c != 0).unwrap_or(0);
+        let up = leading >= 0;
+        planes.entry(if up { key } else { key.map(|c| -c) }).or_default().push((t, up));
     }
     let mut pairs = Vec::new();
     for (key, tris) in planes.iter().filter(|(_, t)| t.len() > 1) {
@@ -132,7 +162,7 @@ pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
         let (a, b) = ((drop + 1) % 3, (drop + 2) % 3);
         let scale = n.length() / n[drop].abs();
         let flat: Vec<[[f64; 2]; 3]> =
-            tris.iter().map(|&t| positions[t].map(|p| [f64::from(p[a]), f64::from(p[b])])).collect();
+            tris.iter().map(|&(t, _)| positions[t].map(|p| [f64::from(p[a]), f64::from(p[b])])).collect();
         let range = |q: &[[f64; 2]; 3], k: usize| {
             (
                 q.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min),
@@ -152,16 +182,30 @@ pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
                 if yj.0 >= yi.1 || yi.0 >= yj.1 {
                     continue;
                 }
-                let shared = convex_overlap_area(&flat[i], &flat[j]);
+                let Some((shared, centre)) = convex_overlap(&flat[i], &flat[j]) else { continue };
                 // Neighbours sharing an edge meet in a line: rounding, not area.
                 if shared > 1e-9 * polygon_area(&flat[i]).abs().max(polygon_area(&flat[j]).abs()) {
-                    let (ti, tj) = (tris[i] as u32, tris[j] as u32);
-                    pairs.push((ti.max(tj), ti.min(tj), shared * scale));
+                    let ((ti, up_i), (tj, up_j)) = (tris[i], tris[j]);
+                    // Lift the overlap's centre onto triangle i's plane.
+                    let v = positions[ti].map(|p| p.as_dvec3());
+                    let normal = (v[1] - v[0]).cross(v[2] - v[0]);
+                    let mut point = glam::DVec3::ZERO;
+                    (point[a], point[b]) = (centre[0], centre[1]);
+                    point[drop] = v[0][drop]
+                        - (normal[a] * (centre[0] - v[0][a]) + normal[b] * (centre[1] - v[0][b])) / normal[drop];
+                    let (ti, tj) = (ti as u32, tj as u32);
+                    pairs.push(PlaneOverlap {
+                        later: ti.max(tj),
+                        earlier: ti.min(tj),
+                        area: shared * scale,
+                        point: point.as_vec3(),
+                        same_facing: up_i == up_j,
+                    });
                 }
             }
         }
     }
-    pairs.sort_by_key(|p| (p.0, p.1));
+    pairs.sort_by_key(|p| (p.later, p.earlier));
     pairs
 }
 
@@ -181,8 +225,9 @@ fn polygon_area(p: &[[f64; 2]]) -> f64 {
         / 2.0
 }
 
-/// Area of the intersection of two triangles in the plane (either winding).
-fn convex_overlap_area(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> f64 {
+/// Area and vertex mean of the intersection of two triangles in the plane (either
+/// winding); `None` where they do not overlap.
+fn convex_overlap(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> Option<(f64, [f64; 2])> {
     let ccw = |q: &[[f64; 2]; 3]| if polygon_area(q) < 0.0 { [q[0], q[2], q[1]] } else { *q };
     let (t, u) = (ccw(t), ccw(u));
     let mut poly: Vec<[f64; 2]> = t.to_vec();
@@ -203,10 +248,11 @@ fn convex_overlap_area(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> f64 {
         }
         poly = next;
         if poly.len() < 3 {
-            return 0.0;
+            return None;
         }
     }
-    polygon_area(&poly).abs()
+    let mean = poly.iter().fold([0.0, 0.0], |m, p| [m[0] + p[0], m[1] + p[1]]);
+    Some((polygon_area(&poly).abs(), [mean[0] / poly.len() as f64, mean[1] / poly.len() as f64]))
 }
 
 #[cfg(test)]
@@ -238,6 +284,15 @@ mod tests {
         let back: Vec<[Vec3; 3]> =
             quad.iter().chain(quad.iter().map(|t| [t[0], t[2], t[1]]).collect::<Vec<_>>().iter()).copied().collect();
         assert!(coincident_overlap(&back).abs() < 1e-9);
+        // ... which contact_pairs reports, with a point of each overlap in the plane.
+        let contacts = contact_pairs(&back);
+        assert!((contacts.iter().map(|o| o.area).sum::<f64>() - 4.0).abs() < 1e-6, "{contacts:?}");
+        for o in &contacts {
+            assert!(!o.same_facing && o.later >= 2 && o.earlier < 2);
+            assert!((o.point.y + 1.0).abs() < 1e-6 && o.point.x.abs() < 1.0 && o.point.z.abs() < 1.0, "{o:?}");
+            assert!(contains_coplanar(&back[o.earlier as usize], o.point));
+        }
+        assert!(contact_pairs(&both).is_empty(), "faces facing alike are no contact");
     }
 
     use super::*;

@@ -7,12 +7,20 @@ use std::io::Read;
 use std::process::{Command, Stdio};
 
 /// Surfelizes the Cornell box into `dir`/out (relative, so provenance paths match).
-fn surfelize_cornell(dir: &std::path::Path, threads: &str, count: &str) {
+/// Surfelizes the Cornell box into `dir/out` with `count` surfels asked for; returns how
+/// many it got (a few percent fewer: none under the boxes, which stand on the floor).
+fn surfelize_cornell(dir: &std::path::Path, threads: &str, count: &str) -> usize {
     let scene = root().join("scenes/cornell-box/scene.toml");
     let r =
         run("surfelize", &[scene.to_str().unwrap(), "-o", "out", "--threads", threads, "--count", count, "-q"], dir);
     assert_eq!(r.status, 0, "{}", r.stderr);
     assert!(r.stdout.is_empty() && r.stderr.is_empty(), "-q printed: {} {}", r.stdout, r.stderr);
+    let s = pbgi_formats::surfels_archive::SurfelsArchive::open(&dir.join("out/surfels.pbgi"), &Default::default())
+        .unwrap();
+    let n = s.surfels().position.len();
+    let asked: f64 = count.parse().unwrap();
+    assert!(n as f64 <= asked && n as f64 > 0.95 * asked, "{n} surfels for {count} asked");
+    n
 }
 
 #[test]
@@ -31,12 +39,12 @@ fn same_bytes_whatever_the_thread_count() {
 #[test]
 fn dump_shows_summary_table_entity_json_ply_and_check() {
     let d = tempfile::tempdir().unwrap();
-    surfelize_cornell(d.path(), "2", "5000");
+    let n = surfelize_cornell(d.path(), "2", "5000");
     let r = run("pbgi-dump", &["out/scene.pbgi", "out/surfels.pbgi"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
     let lines: Vec<&str> = r.stdout.lines().collect();
     assert!(lines[0].contains(" 36 triangles") && lines[0].contains("materials 4"), "{}", lines[0]);
-    assert!(lines[1].contains(" 5000 surfels") && lines[1].contains("bounds"), "{}", lines[1]);
+    assert!(lines[1].contains(&format!(" {n} surfels")) && lines[1].contains("bounds"), "{}", lines[1]);
 
     let r = run("pbgi-dump", &["-v", "--check", "--surfel", "7", "out/surfels.pbgi"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
@@ -56,7 +64,7 @@ fn dump_shows_summary_table_entity_json_ply_and_check() {
     assert_eq!(r.status, 0, "{}", r.stderr);
     let v: serde_json::Value = serde_json::from_str(&r.stdout).expect("valid JSON");
     assert_eq!(v[0]["kind"], "surfels");
-    assert_eq!(v[0]["count"], 5000);
+    assert_eq!(v[0]["count"], n);
     assert_eq!(v[1]["count"], 36);
     let radius = v[0]["sections"].as_array().unwrap().iter().find(|s| s["name"] == "radius").unwrap();
     assert_eq!(radius["stats"][0]["nan"], 0);
@@ -67,11 +75,11 @@ fn dump_shows_summary_table_entity_json_ply_and_check() {
     let ply = std::fs::read(d.path().join("cloud.ply")).unwrap();
     let text = String::from_utf8_lossy(&ply[..400.min(ply.len())]).into_owned();
     assert!(
-        text.starts_with("ply\nformat binary_little_endian 1.0\n") && text.contains("element vertex 5000"),
+        text.starts_with("ply\nformat binary_little_endian 1.0\n") && text.contains(&format!("element vertex {n}\n")),
         "{text}"
     );
     let header = text.find("end_header\n").unwrap() + 11;
-    assert_eq!(ply.len() - header, 5000 * 31);
+    assert_eq!(ply.len() - header, n * 31);
 }
 
 #[test]
@@ -105,15 +113,18 @@ fn surfels_spread_over_every_wall_in_proportion_to_area() {
     let v = s.surfels();
     // The floor (y = -1, normal +y, 4 of the scene's 25.98 m²; the boxes stand on it
     // without cutting it) gets its share: no surface loses surfels to its neighbours.
+    // Each surfel stands for πr² of it, and none for the floor under the boxes (0.36 m²
+    // each: the small one stands on it, the large one 1 cm into it).
     let floor = v.position.iter().zip(v.normal).filter(|(p, n)| p.y == -1.0 && n.y > 0.99).count();
-    let expected = 20000.0 * 4.0 / 25.9828;
-    assert!((floor as f64 - expected).abs() < 0.03 * expected, "{floor} floor surfels, expected about {expected:.0}");
+    let area = floor as f64 * std::f64::consts::PI * f64::from(v.radius[0]).powi(2);
+    let expected = 4.0 - 2.0 * 0.36;
+    assert!((area - expected).abs() < 0.03 * expected, "{floor} floor surfels cover {area:.3} m², expected {expected}");
 }
 
 #[test]
 fn bake_is_deterministic_and_colours_the_ply() {
     let d = tempfile::tempdir().unwrap();
-    surfelize_cornell(d.path(), "2", "20000");
+    let n = surfelize_cornell(d.path(), "2", "20000");
     let bake = |threads: &str, out: &str| {
         let r = run("bake-direct", &["out", "--threads", threads, "-o", out, "-q"], d.path());
         assert_eq!(r.status, 0, "{}", r.stderr);
@@ -125,7 +136,8 @@ fn bake_is_deterministic_and_colours_the_ply() {
     );
     let r = run("pbgi-dump", &["-v", "--check", "out/direct.pbgi"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
-    for want in ["direct v1, 20000 surfels", "irradiance", "radiance", "emission", "input surfels", "check: ok"] {
+    let count = format!("direct v1, {n} surfels");
+    for want in [count.as_str(), "irradiance", "radiance", "emission", "input surfels", "check: ok"] {
         assert!(r.stdout.contains(want), "missing `{want}` in:\n{}", r.stdout);
     }
     let r = run("pbgi-dump", &["--ply", "lit.ply", "out/surfels.pbgi", "out/direct.pbgi"], d.path());
@@ -197,7 +209,7 @@ fn floor_under_an_emissive_quad_matches_the_closed_form() {
 #[test]
 fn tree_builds_validates_and_dumps() {
     let d = tempfile::tempdir().unwrap();
-    surfelize_cornell(d.path(), "2", "20000");
+    let n = surfelize_cornell(d.path(), "2", "20000");
     assert_eq!(run("bake-direct", &["out", "-q"], d.path()).status, 0);
     let tree = |threads: &str, out: &str| {
         let r = run("build-tree", &["out", "--threads", threads, "-o", out], d.path());
@@ -208,22 +220,24 @@ fn tree_builds_validates_and_dumps() {
     assert!(tree("1", "out/tree.pbgi") == tree("2", "out/tree2.pbgi"), "tree.pbgi differs between 1 and 2 threads");
     let r = run("pbgi-dump", &["-v", "--check", "--node", "0", "--tree", "1", "out/tree.pbgi"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
+    let (count, range, root) =
+        (format!("tree v1, {n} surfels"), format!("node 0 surfels          0..{n}"), format!("  node 0: {n} surfels"));
     for want in [
-        "tree v1, 20000 surfels",
+        count.as_str(),
         "nodes per depth  0:1",
         "leaves by size",
         "bytes per node",
         "node 0 depth            0",
-        "node 0 surfels          0..20000",
+        range.as_str(),
         "emitted power DC",
-        "  node 0: 20000 surfels",
+        root.as_str(),
         "check: ok",
     ] {
         assert!(r.stdout.contains(want), "missing `{want}` in:\n{}", r.stdout);
     }
     let t =
         pbgi_formats::tree_archive::TreeArchive::open(&d.path().join("out/tree.pbgi"), &Default::default()).unwrap();
-    let bytes = std::fs::metadata(d.path().join("out/tree.pbgi")).unwrap().len() as f64 / 20000.0;
+    let bytes = std::fs::metadata(d.path().join("out/tree.pbgi")).unwrap().len() as f64 / n as f64;
     assert!(bytes <= 96.0, "{bytes} bytes per surfel");
     pbgi::octree::validate(&t.view()).unwrap();
     let r = run("pbgi-dump", &["--node", "0", "out/surfels.pbgi"], d.path());

@@ -89,13 +89,21 @@ fn body(args: Args) -> anyhow::Result<()> {
     let progress = ui.progress();
     let texture_views = scene.texture_views();
     let shading = Shading::new(&scene.materials, &texture_views);
-    let (surfels, stats) = surfelize(scene.mesh.view(), &shading, &params, &progress)
+    let caster =
+        pbgi::raycast::RayCaster::new(&built.nodes, scene.mesh.view()).with_cutouts(&scene.materials, &texture_views);
+    let (surfels, stats) = surfelize(scene.mesh.view(), Some(&caster), &shading, &params, &progress)
         .with_context(|| format!("{}: cannot sample surfels", args.scene.display()))?;
     if stats.coincident_area > 0.0 {
         ui.warn(format!(
             "{}: {:.6} of surface area is covered by coincident faces (a face given twice, triangulated differently); it is counted once",
             args.scene.display(),
             stats.coincident_area
+        ));
+    }
+    if stats.contact_area > 0.0 || stats.buried > 0 {
+        ui.info(format!(
+            "{:.6} of surface area lies hidden where solids touch back to back (a box's bottom on the floor) and {} surfels lay inside closed solids; neither gets surfels",
+            stats.contact_area, stats.buried
         ));
     }
     drop(progress);
