@@ -237,6 +237,28 @@ fn escapes(caster: &RayCaster<'_>, r: &Receiver, dir: Vec3, rays: &mut u64) -> b
     !caster.occluded(offset_ray_origin(r.position, r.geometric), dir, f32::INFINITY)
 }
 
+/// One pixel's light samples as one low-discrepancy run: camera sample `sample` of the
+/// pixel takes points `sample·n .. (sample + 1)·n` of the R2 sequence shifted by
+/// `shift` (per light, the shift moves on by a light-dependent offset). The pixel's
+/// samples then stratify each light together rather than each by itself.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelSequence {
+    pub shift: Vec2,
+    pub sample: u32,
+}
+
+/// The R2 shift and first index of `count` samples of light `light`: the pixel's run
+/// where there is one, else a fresh shift from `rng`.
+fn run_of(sequence: Option<PixelSequence>, light: u32, count: u32, rng: &mut Pcg32) -> (Vec2, u64) {
+    match sequence {
+        Some(p) => {
+            let offset = Vec2::new(0.754_877_7, 0.569_840_3) * (light as f32 + 1.0) * 0.618_034;
+            ((p.shift + offset).fract(), u64::from(p.sample) * u64::from(count))
+        }
+        None => (Vec2::new(rng.next_f32(), rng.next_f32()), 0),
+    }
+}
+
 /// Direct irradiance at `r` from every light in `set`, with shadow rays; appends one
 /// [`Arrival`] per light that contributes to `arrivals`. `rng` drives the stratification.
 pub fn irradiance(
@@ -244,6 +266,21 @@ pub fn irradiance(
     set: &LightSet,
     r: &Receiver,
     counts: SampleCounts,
+    rng: &mut Pcg32,
+    scratch: &mut Scratch,
+    arrivals: &mut Vec<Arrival>,
+) -> Rgb {
+    irradiance_in(caster, set, r, counts, None, rng, scratch, arrivals)
+}
+
+/// [`irradiance`] with the light samples taken from a pixel's run ([`PixelSequence`]).
+#[allow(clippy::too_many_arguments)]
+pub fn irradiance_in(
+    caster: &RayCaster<'_>,
+    set: &LightSet,
+    r: &Receiver,
+    counts: SampleCounts,
+    sequence: Option<PixelSequence>,
     rng: &mut Pcg32,
     scratch: &mut Scratch,
     arrivals: &mut Vec<Arrival>,
@@ -286,10 +323,10 @@ pub fn irradiance(
                 scratch.areas.push(a);
                 area += a;
             }
-            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let (shift, first) = run_of(sequence, this, counts.light, rng);
             let (mut seen, mut all) = (0.0f64, 0.0f64);
             for k in 0..counts.light {
-                let q = sample_polygon(clipped, &scratch.areas, area, r2(u64::from(k), shift));
+                let q = sample_polygon(clipped, &scratch.areas, area, r2(first + u64::from(k), shift));
                 let d = q - r.position;
                 let d2 = d.length_squared();
                 let w = f64::from((n.dot(d)).max(0.0) * light.normal.dot(d).abs() / (d2 * d2).max(f32::MIN_POSITIVE));
@@ -348,10 +385,10 @@ pub fn irradiance(
             if cos <= 0.0 || !escapes(caster, r, to_light, &mut scratch.shadow_rays) { Rgb::ZERO } else { e_perp * cos }
         } else {
             let cos_max = alpha.cos();
-            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let (shift, first) = run_of(sequence, this, counts.light, rng);
             let mut sum = 0.0f32;
             for k in 0..counts.light {
-                let w = to_world(square_to_cone(r2(u64::from(k), shift), cos_max), to_light);
+                let w = to_world(square_to_cone(r2(first + u64::from(k), shift), cos_max), to_light);
                 let cos = n.dot(w);
                 if cos > 0.0 && escapes(caster, r, w, &mut scratch.shadow_rays) {
                     sum += cos;
@@ -368,13 +405,13 @@ pub fn irradiance(
         let fraction = if counts.sky == 0 {
             1.0
         } else {
-            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let (shift, first) = run_of(sequence, this, counts.sky, rng);
             let seen = (0..counts.sky)
                 .filter(|&k| {
                     escapes(
                         caster,
                         r,
-                        to_world(square_to_cosine_hemisphere(r2(u64::from(k), shift)), n),
+                        to_world(square_to_cosine_hemisphere(r2(first + u64::from(k), shift)), n),
                         &mut scratch.shadow_rays,
                     )
                 })
@@ -584,5 +621,26 @@ mod tests {
         assert!((mid - 0.5).abs() < 0.03, "half shadowed at the edge: {mid}");
         let q = e_at(0.05) / parallel_square(0.2, 1.0, 0.05) as f32;
         assert!((q - 0.75).abs() < 0.05, "three quarters visible at x = 0.05: {q}");
+
+        // A pixel of 4 camera samples with 4 shadow rays each, in the penumbra: one run
+        // of 16 points over the light (PixelSequence) errs less than 4 runs of 4 (by a third
+        // in squared error here).
+        let truth = e_at(0.05);
+        let r = Receiver { position: Vec3::new(0.05, 0.0, 0.0), normal: Vec3::Y, geometric: Vec3::Y };
+        let four = SampleCounts { light: 4, sky: 0 };
+        let (mut joint, mut apart) = (0.0f64, 0.0f64);
+        for pixel in 0..200u64 {
+            let mut rng = Pcg32::new(pixel, 9);
+            let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let (mut a, mut b) = (0.0f32, 0.0f32);
+            for sample in 0..4 {
+                let seq = Some(PixelSequence { shift, sample });
+                a += irradiance_in(&caster, &set, &r, four, seq, &mut rng, &mut Scratch::default(), &mut vec![]).x;
+                b += irradiance(&caster, &set, &r, four, &mut rng, &mut Scratch::default(), &mut vec![]).x;
+            }
+            joint += f64::from((a / 4.0 - truth).powi(2));
+            apart += f64::from((b / 4.0 - truth).powi(2));
+        }
+        assert!(joint < 0.8 * apart, "one run {:.3e} vs four {:.3e} (squared error)", joint, apart);
     }
 }

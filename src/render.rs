@@ -296,6 +296,7 @@ fn render_tile(
             let px = &mut pixels[index as usize];
             let mut rng = Pcg32::for_item(params.seed, &[u64::from(x), u64::from(y)]);
             let shift = Vec2::new(rng.next_f32(), rng.next_f32());
+            let light_shift = Vec2::new(rng.next_f32(), rng.next_f32());
             let pixel_first = w.receivers.len() as u32;
             for k in 0..spp {
                 let pos = sample_position(params.filter, x, y, k, shift, &mut rng);
@@ -321,11 +322,12 @@ fn render_tile(
                 let rays_before = w.scratch.shadow_rays;
                 w.arrivals.clear();
                 let e_direct = if albedo.max_element() > 0.0 {
-                    direct_light::irradiance(
+                    direct_light::irradiance_in(
                         scene.caster,
                         scene.lights,
                         &receiver,
                         params.light,
+                        Some(direct_light::PixelSequence { shift: light_shift, sample: k }),
                         &mut rng,
                         &mut w.scratch,
                         &mut w.arrivals,
