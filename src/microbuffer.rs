@@ -565,7 +565,14 @@ impl Microbuffer {
             self.set_second(t, a, o, l, z, surface);
         } else {
             // Beyond both: seen through what they leave open, in the end. Exact
-            // coverages, so that a surface behind adds up to its energy.
+            // coverages, so that a surface behind adds up to its energy. But not a far
+            // side (turned away, black): it lies inside its solid's outline, behind the
+            // near side, so it hides nothing there that the near side does not; counted
+            // in the rest, it took the floor's share around every box in Sponza (the
+            // atrium's indirect light came out 3.3 % darker, 0.8 points more error).
+            if l == Rgb::ZERO && surface.normal.dot(surface.point) > 0.0 {
+                return;
+            }
             self.texels[t].behind += a * l;
             self.texels[t].behind_cover += a;
         }
@@ -880,6 +887,15 @@ mod tests {
             }
             assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
         }
+        // Behind two layers (a black top over 60 %, a lit wall beside it over 20 %), the
+        // top's far side (inside its outline) must not take a share of the rest from the
+        // floor beyond: the open 20 % shows the floor, as without the far side.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.6), Rgb::ZERO, &facing(1.0));
+        mb.splat_square(&l, dir, 1.5, sub(0.2), Rgb::ONE, &facing(1.5));
+        mb.splat_square(&l, dir, 1.8, sub(0.3), Rgb::ZERO, &away(1.8));
+        mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &facing(2.0));
+        assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         // Side by side: a black wall over 30 % of the texel in front of a floor that
         // ends where the wall begins (70 %): the floor's light is all seen.
         mb.reset(Vec3::ZERO, Vec3::Z);
