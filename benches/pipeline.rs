@@ -207,6 +207,14 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
                 format!("ε {parallax}: {:.4}", pbgi::metrics::flicker(&frames(&p), &reference))
             })
             .collect();
+        // And against the interpolation tolerance (the default's is DEFAULT_INTERPOLATION_TOLERANCE).
+        let by_tolerance: Vec<String> = [0.02f32, 0.05, 0.2]
+            .iter()
+            .map(|&tolerance| {
+                let p = pbgi::render::RenderParams { interpolation: Some(tolerance), ..default };
+                format!("tolerance {tolerance}: {:.4}", pbgi::metrics::flicker(&frames(&p), &reference))
+            })
+            .collect();
         // The reference's own noise sets a floor: two references of different seeds.
         let tracer2 = pbgi::path_tracer::Tracer {
             params: pbgi::path_tracer::TraceParams { max_depth: Some(3), seed: 4 },
@@ -227,6 +235,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             pbgi::metrics::flicker(&reference2, &reference)
         );
         println!("    factorized at other parallax tolerances: {}", by_parallax.join(", "));
+        println!("    factorized and interpolated at other interpolation tolerances: {}", by_tolerance.join(", "));
     })
 }
 

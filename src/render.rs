@@ -74,9 +74,13 @@ impl Default for RenderParams {
 }
 
 /// The default tolerance of interpolated gathering. On the Cornell box (512², 4 spp) it
-/// gathers half the receivers, 1.23× faster for +0.03 percentage points of mean
-/// relative error; 0.02 gathered 63 % for the same error, 0.1 gathered 43 % for +0.02.
-pub const DEFAULT_INTERPOLATION_TOLERANCE: f32 = 0.05;
+/// gathers 0.38 receivers per pixel against 0.47 at 0.05, 1.18× faster at the same mean
+/// relative error (1.88 % against 1.89 %), with less flicker on a camera pan (0.0405
+/// against 0.0418) and the same light at the box–floor contacts; on Sponza's atrium
+/// (640×360) 1.06× faster at the same error. The error stays put up to 0.3: where
+/// neighbours differ by a fifth, their mean is still the linear interpolation of a
+/// smooth change, and contacts and edges fail the same-surface test first.
+pub const DEFAULT_INTERPOLATION_TOLERANCE: f32 = 0.2;
 
 /// What the renderer reads.
 pub struct SceneRefs<'a> {

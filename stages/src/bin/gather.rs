@@ -54,8 +54,8 @@ struct Args {
     per_receiver: bool,
     /// Interpolated gathering with this tolerance: a receiver between gathered
     /// neighbours on its surface takes their mean when their irradiance agrees within
-    /// this fraction (0.05: 5 %). Smaller is exacter and slower [default: scene.toml's
-    /// `interpolation`, else 0.05].
+    /// this fraction (0.2: 20 %). Smaller is exacter and slower [default: scene.toml's
+    /// `interpolation`, else 0.2].
     #[arg(long, value_name = "TOL", conflicts_with = "no_interpolation", value_parser = |s: &str| cli::f32_in(s, 0.0, 1.0))]
     interpolation: Option<f32>,
     /// Gather every receiver, interpolating none.
