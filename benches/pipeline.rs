@@ -208,7 +208,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             })
             .collect();
         // And against the interpolation tolerance (the default's is DEFAULT_INTERPOLATION_TOLERANCE).
-        let by_tolerance: Vec<String> = [0.02f32, 0.05, 0.2]
+        let by_tolerance: Vec<String> = [0.05f32, 0.1, 0.3]
             .iter()
             .map(|&tolerance| {
                 let p = pbgi::render::RenderParams { interpolation: Some(tolerance), ..default };

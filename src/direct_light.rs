@@ -252,7 +252,10 @@ pub struct PixelSequence {
 fn run_of(sequence: Option<PixelSequence>, light: u32, count: u32, rng: &mut Pcg32) -> (Vec2, u64) {
     match sequence {
         Some(p) => {
-            let offset = Vec2::new(0.754_877_7, 0.569_840_3) * (light as f32 + 1.0) * 0.618_034;
+            // In f64, fractional part first: exact enough for any light index.
+            let k = (f64::from(light) + 1.0) * 0.618_033_988_749_895;
+            let offset =
+                Vec2::new((k * 0.754_877_666_246_693).fract() as f32, (k * 0.569_840_290_998_053).fract() as f32);
             ((p.shift + offset).fract(), u64::from(p.sample) * u64::from(count))
         }
         None => (Vec2::new(rng.next_f32(), rng.next_f32()), 0),

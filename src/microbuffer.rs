@@ -26,7 +26,9 @@
 //! and enlarged coverage o₁), the second-nearest (S₂, c₂, o₂), and the energy E_b and
 //! coverage c_b of all the rest. A splat joins the layer whose surface it lies on; a
 //! splat in front of a layer pushes it back (the second, with what it leaves open of
-//! the rest, folds into the rest); a splat behind both adds to the rest. Two layers,
+//! the rest, folds into the rest); a splat behind both adds to the rest, unless it is
+//! a far side (turned away and black), which lies inside its solid's outline and hides
+//! nothing there that the near side does not (nor does a far side folded back). Two layers,
 //! not one: a closed object's far side (black where it is turned away) must hide what
 //! lies beyond the gaps its near side leaves (a box's sides, a wall one surfel thick);
 //! with one layer, 0.9 % of a lit room showed through such a wall (0.4 % now) and
@@ -327,6 +329,14 @@ fn seen_share(o: f32, c: f32) -> f32 {
     if c > open { open / c } else { 1.0 }
 }
 
+/// Whether light `l` on surface `s` is a far side: turned away from the receiver and
+/// black, what a one-sided surface shows from behind (a cluster whose axis is turned
+/// away but that shines is partly facing: not a far side).
+#[inline]
+fn is_far_side(s: &SplatSurface, l: Rgb) -> bool {
+    s.normal.dot(s.point) > 0.0 && l == Rgb::ZERO
+}
+
 /// Whether splat surface `s` is the surface `f` already in a texel: facing alike, and on
 /// `f`'s plane within both tolerances or within the sagitta |offset|·|n_f − n|/2 of a
 /// smooth surface bending from one normal to the other (a concave bowl seen at grazing).
@@ -498,10 +508,7 @@ impl Microbuffer {
             return (s1 + share * er, c1 + share * cr);
         }
         let (s2, c2, o2) = (self.texels[t].radiance2, self.texels[t].coverage2, self.texels[t].occlusion2.min(1.0));
-        // Turned away and black: what a one-sided surface shows from behind (a cluster
-        // whose axis is turned away but that shines is partly facing: not a far side).
-        let f2 = &self.front2[t];
-        let far_side = f2.normal.dot(f2.point) > 0.0 && s2 == Rgb::ZERO;
+        let far_side = is_far_side(&self.front2[t], s2);
         // The share of the texel the second layer covers that the front left open.
         let seen2 = if far_side { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
         let frac2 = seen2 / o2;
@@ -570,7 +577,7 @@ impl Microbuffer {
             // near side, so it hides nothing there that the near side does not; counted
             // in the rest, it took the floor's share around every box in Sponza (the
             // atrium's indirect light came out 3.3 % darker, 0.8 points more error).
-            if l == Rgb::ZERO && surface.normal.dot(surface.point) > 0.0 {
+            if is_far_side(surface, l) {
                 return;
             }
             self.texels[t].behind += a * l;
@@ -578,10 +585,11 @@ impl Microbuffer {
         }
     }
 
-    /// Folds the second surface, with what it leaves open of the rest, into the rest.
+    /// Folds the second surface, with what it leaves open of the rest, into the rest;
+    /// a far side goes, as it would have arriving behind both layers.
     #[inline]
     fn demote_second(&mut self, t: usize) {
-        if self.texels[t].occlusion2 > 0.0 {
+        if self.texels[t].occlusion2 > 0.0 && !is_far_side(&self.front2[t], self.texels[t].radiance2) {
             (self.texels[t].behind, self.texels[t].behind_cover) = self.second_over_rest(t);
         }
     }
@@ -890,12 +898,18 @@ mod tests {
         // Behind two layers (a black top over 60 %, a lit wall beside it over 20 %), the
         // top's far side (inside its outline) must not take a share of the rest from the
         // floor beyond: the open 20 % shows the floor, as without the far side.
-        mb.reset(Vec3::ZERO, Vec3::Z);
-        mb.splat_square(&l, dir, 1.0, sub(0.6), Rgb::ZERO, &facing(1.0));
-        mb.splat_square(&l, dir, 1.5, sub(0.2), Rgb::ONE, &facing(1.5));
-        mb.splat_square(&l, dir, 1.8, sub(0.3), Rgb::ZERO, &away(1.8));
-        mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &facing(2.0));
-        assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        for order in [[0, 1, 2, 3], [2, 0, 1, 3], [2, 3, 1, 0], [3, 2, 1, 0]] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            for k in order {
+                match k {
+                    0 => mb.splat_square(&l, dir, 1.0, sub(0.6), Rgb::ZERO, &facing(1.0)),
+                    1 => mb.splat_square(&l, dir, 1.5, sub(0.2), Rgb::ONE, &facing(1.5)),
+                    2 => mb.splat_square(&l, dir, 1.8, sub(0.3), Rgb::ZERO, &away(1.8)),
+                    _ => mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &facing(2.0)),
+                }
+            }
+            assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
+        }
         // Side by side: a black wall over 30 % of the texel in front of a floor that
         // ends where the wall begins (70 %): the floor's light is all seen.
         mb.reset(Vec3::ZERO, Vec3::Z);

@@ -14,7 +14,7 @@
 //! (silhouettes) gather their own. Indirect light is smooth over most of an image, so by
 //! default ([`RenderParams::interpolation`]) only the receivers of every other pixel in x
 //! and y are gathered first; a receiver between gathered neighbours on its own surface
-//! takes their mean when they agree within a tolerance (5 %), and is gathered otherwise
+//! takes their mean when they agree within a tolerance (20 %), and is gathered otherwise
 //! (contact shadows, edges, small items). It is the screen-space form of irradiance
 //! interpolation (Ward, Rubinstein and Clear, "A Ray Tracing Solution for Diffuse
 //! Interreflection", SIGGRAPH 1988), with the neighbours' agreement as the error test.

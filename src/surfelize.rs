@@ -9,22 +9,24 @@
 //!    same facing, overlapping; [`triangle::coincident_pairs`]), the later face's
 //!    candidates inside the earlier one are dropped and the overlap's area is counted
 //!    once, so such a region is sampled and weighted like any other. Where two solids
-//!    touch (faces back to back in one plane, [`triangle::contact_pairs`]) and one of
-//!    the faces looks into a closed solid, both give way there and A leaves them out:
-//!    neither can be seen from anywhere (a box's bottom on the floor).
+//!    touch (faces back to back in one plane, [`triangle::contact_pairs`]), the face
+//!    that looks into a closed solid (the floor under a box) gives way there and A
+//!    leaves it out: it can be seen from nowhere.
 //! 2. Weighted sample elimination ([`crate::sample_elimination`]) thins M = k·N
 //!    candidates (k = `candidate_ratio`) to N with Poisson-disk spacing.
 //!    Survivors inside a closed solid (every probe from them meets the back of a
-//!    one-sided face: the floor under a box sunk into it) go, each with its A/N.
+//!    one-sided face: the floor under a box sunk into it) go, each with its A/N, so that
+//!    the count ends short of N.
 //! 3. Each survivor becomes a surfel of area A/N (equal-area disks whose areas sum to the
-//!    surface area, as in Christensen 2008 §3), with the interpolated shading normal, the
+//!    surface area less the buried share, as in Christensen 2008 §3), with the interpolated shading normal, the
 //!    triangle's material and that material's reflectance — for a textured material the
 //!    texture's mean over the surfel's disk ([`Shading::surfel_reflectance`]), not a point
 //!    sample. Candidates on parts a cut-out mask removes are dropped before step 2, and the
 //!    count and disk area follow the area that remains.
 //!
 //! Output order is the Morton order of the surfels' grid cells. The result is a pure
-//! function of the triangles, the materials and the parameters.
+//! function of the triangles, the materials (their cut-outs in the ray caster, if one is
+//! given) and the parameters.
 
 use crate::Rgb;
 use crate::material::Material;
@@ -47,7 +49,8 @@ pub const MAX_SURFELS: u64 = 500_000_000;
 pub enum SurfelDensity {
     /// Disk radius r: N = round(A / πr²).
     Radius(f32),
-    /// Surfel count N; the radius follows as √(A / πN).
+    /// Surfel count N (a target: surfels inside solids go after); the radius follows
+    /// as √(A / πN).
     Count(u64),
 }
 
@@ -126,7 +129,8 @@ pub struct SurfelizeStats {
     pub candidates: u64,
     pub tiles: u64,
     pub surfels: u64,
-    /// Total surface area A, coincident faces counted once.
+    /// Total surface area A that the surfels share: coincident faces counted once,
+    /// hidden contacts and cut-away parts left out (buried surfels take their share).
     pub total_area: f64,
     /// Area that coincident faces (one face given twice, triangulated differently)
     /// counted twice, left out of A ([`triangle::coincident_overlap`]).
@@ -136,7 +140,7 @@ pub struct SurfelizeStats {
     pub contact_area: f64,
     /// Surfels dropped for lying inside a closed solid ([`buried`]), each with its A/N.
     pub buried: u64,
-    /// Radius of every surfel, √(A / πN).
+    /// Radius of every surfel, √(A / πN), N the count before burial.
     pub surfel_radius: f32,
     /// Poisson-disk spacing radius of the target density.
     pub r_max: f32,
@@ -206,35 +210,27 @@ fn surfel_reflectances(
     out
 }
 
-/// Samples surfels over `tris`; see the module documentation.
-/// Whether contact `o` is hidden: the ray along either face's normal from inside the
-/// overlap meets a back face first, so that this side lies inside a closed solid. The
-/// two sides of a zero-thickness wall both look out, and stay.
-fn hidden_contact(caster: &RayCaster<'_>, tris: Triangles<'_>, o: &triangle::PlaneOverlap) -> bool {
-    let Some(n) = triangle::geometric_normal(&tris.positions[o.later as usize]) else { return false };
-    [n, -n].into_iter().any(|d| {
-        let origin = crate::raycast::offset_ray_origin(o.point, d);
-        caster.surface_hit(origin, d).is_some_and(|hit| !hit.front)
-    })
+/// Whether the ray from `p` (on a face) along `d` meets the back of a one-sided face
+/// first: `d` points into a closed solid. Cut-outs count as open where `caster` knows
+/// the masks; two-sided faces have no inside.
+fn looks_inside(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, d: Vec3) -> bool {
+    let origin = crate::raycast::offset_ray_origin(p, d);
+    caster
+        .surface_hit(origin, d)
+        .is_some_and(|hit| !hit.front && !materials.get(hit.material as usize).is_some_and(|m| m.two_sided))
 }
 
 /// Whether a surfel at `p` on a face of normal `n` lies inside a closed solid (the floor
 /// under a box sunk into it): every probe, along `n` and in two rings of eight at 45°
-/// and 80° from it, meets the back of a one-sided face first. Such a surfel is never seen, but it would
-/// stand black behind the solid in every microbuffer, as one more layer to share the
+/// and 80° from it, meets the back of a one-sided face first. Such a surfel is never
+/// seen, but it would stand black behind the solid in every microbuffer, as one more layer to share the
 /// texels the solid's outline cuts (the Cornell box's large box stands 1 cm into the
 /// floor). All must agree, so that a face with its winding flipped (a canopy facing up
 /// over the floor), or a gap in a wall, does not cost the surface in front of it its
-/// surfels: a hole lets light through, a surfel too many only dims a little. Cut-outs
-/// count as open where `caster` knows the masks.
+/// surfels: a hole lets light through, a surfel too many only dims a little.
 fn buried(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, n: Vec3) -> bool {
     let (t, b) = crate::sampling::orthonormal_basis(n);
-    let origin = crate::raycast::offset_ray_origin(p, n);
-    let inside = |d: Vec3| {
-        caster
-            .surface_hit(origin, d)
-            .is_some_and(|hit| !hit.front && !materials.get(hit.material as usize).is_some_and(|m| m.two_sided))
-    };
+    let inside = |d: Vec3| looks_inside(caster, materials, p, d);
     // The normal first (it settles almost every surfel), then rings at 45° and 80°.
     inside(n)
         && [(45f32, 0f32), (80.0, 22.5)].into_iter().all(|(polar, turn)| {
@@ -246,9 +242,9 @@ fn buried(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, n: Vec3) -> b
         })
 }
 
-/// Samples `tris` into surfels. `caster` (a BVH over the same triangles, in the same
-/// order) lets faces hidden where two solids touch, and surfels inside closed solids,
-/// give way; without it they stay.
+/// Samples surfels over `tris`; see the module documentation. `caster` (a BVH over the
+/// same triangles, in the same order) lets faces hidden where two solids touch, and
+/// surfels inside closed solids, give way; without it they stay.
 pub fn surfelize(
     tris: Triangles<'_>,
     caster: Option<&RayCaster<'_>>,
@@ -273,23 +269,10 @@ pub fn surfelize(
     // A face given twice would get candidates twice (elimination left such a floor 1.7×
     // as dense) and count its area twice in A/N: 22 % too much indirect light in a room
     // whose floor was given twice. Its later copy gives way below, and A counts it once.
-    let coincident = triangle::coincident_pairs(tris.positions);
-    let coincident_area = coincident.iter().map(|p| p.2).sum::<f64>().min(0.5 * total_area);
-    // Two solids touching (a box standing on the floor) have faces back to back in one
-    // plane, and where one of them looks into a closed solid, neither can be seen from
-    // anywhere. Their surfels would still crowd every microbuffer texel the contact
-    // falls in, as a third and fourth layer behind the box (black: no light reaches
-    // them), and dim what lies beside it: the Cornell box's indirect light came out
-    // 0.7 % darker with them. So both give way, and A leaves them out.
-    let contacts: Vec<triangle::PlaneOverlap> = match caster {
-        Some(c) => triangle::contact_pairs(tris.positions).into_iter().filter(|o| hidden_contact(c, tris, o)).collect(),
-        None => Vec::new(),
-    };
-    let contact_area = 2.0 * contacts.iter().map(|o| o.area).sum::<f64>();
-    let surface_area = total_area - coincident_area - contact_area;
-    if !(surface_area > 0.0) {
-        return Err(SurfelizeError::NoArea);
-    }
+    let (coincident, contacts): (Vec<_>, Vec<_>) =
+        triangle::plane_overlaps(tris.positions).into_iter().partition(|o| o.same_facing);
+    let coincident_area = coincident.iter().map(|o| o.area).sum::<f64>().min(0.5 * total_area);
+    let surface_area = total_area - coincident_area;
     let mut target = surfel_count(params.density, surface_area)?;
     let candidates_wanted = ((target as f64) * f64::from(params.candidate_ratio)).ceil() as u64;
 
@@ -351,12 +334,8 @@ pub fn surfelize(
     let mut removed = vec![false; total];
     // The faces each face gives way to inside their outline.
     let mut hiders: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
-    for &(later, first_face, _) in &coincident {
-        hiders.entry(later).or_default().push(first_face);
-    }
-    for o in &contacts {
+    for o in &coincident {
         hiders.entry(o.later).or_default().push(o.earlier);
-        hiders.entry(o.earlier).or_default().push(o.later);
     }
     for (&face, others) in &hiders {
         let t = face as usize;
@@ -367,6 +346,39 @@ pub fn surfelize(
     }
     let mut kept_count = removed.par_iter().filter(|&&r| !r).count();
     let mut total_area = surface_area;
+    // Two solids touching (a box standing on the floor) have faces back to back in one
+    // plane, and the one that looks into a closed solid (the floor under the box) can
+    // be seen from nowhere. Its surfels would still crowd every microbuffer texel the
+    // contact falls in, one more layer behind the box (black: no light reaches it), and
+    // dim what lies beside it. So a face's candidates inside the other go where a ray
+    // from them along their normal meets a one-sided back, and the area and target
+    // follow what remains, as for cut-outs. The other face stays (the box's bottom):
+    // locally a box on a one-sided floor looks the same as a vase on a table top given
+    // as two faces back to back, whose underside must stay.
+    let mut contact_area = 0.0;
+    if let (Some(c), false) = (caster, contacts.is_empty()) {
+        let before = kept_count;
+        for o in &contacts {
+            for (face, other) in [(o.later, o.earlier), (o.earlier, o.later)] {
+                let (t, other) = (face as usize, &tris.positions[other as usize]);
+                let n = geometric[t];
+                for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
+                    let p = cand_position[i];
+                    if !removed[i] && triangle::contains_coplanar(other, p) && looks_inside(c, materials, p, n) {
+                        removed[i] = true;
+                    }
+                }
+            }
+        }
+        kept_count = removed.par_iter().filter(|&&r| !r).count();
+        if kept_count == 0 {
+            return Err(SurfelizeError::NoArea);
+        }
+        let kept = kept_count as f64 / before.max(1) as f64;
+        contact_area = total_area * (1.0 - kept);
+        total_area *= kept;
+        target = ((target as f64 * kept).round() as u64).max(1);
+    }
     if shading.has_cutouts() {
         let before = kept_count;
         removed.par_iter_mut().enumerate().for_each(|(i, r)| {
@@ -439,13 +451,18 @@ pub fn surfelize(
             progress.phase("buried", kept.len() as u64);
             kept.into_par_iter()
                 .filter(|&s| {
+                    // A two-sided face is seen from its back as well.
                     let ti = sorted_triangles[s as usize] as usize;
-                    !buried(c, materials, sorted_positions[s as usize], geometric[ti])
+                    materials[tris.material[ti] as usize].two_sided
+                        || !buried(c, materials, sorted_positions[s as usize], geometric[ti])
                 })
                 .collect()
         }
         None => kept,
     };
+    if kept.is_empty() {
+        return Err(SurfelizeError::NoArea);
+    }
     let buried_count = (before_burial - kept.len()) as u64;
 
     // 3. Surfels from the survivors.
@@ -741,23 +758,27 @@ mod tests {
         quad(&mut mesh, Vec3::new(-3.0, 0.0, -3.0), Vec3::Z * 6.0, Vec3::X * 6.0, 0);
         unit_box(&mut mesh, -2.0, 0.0, -0.5);
         unit_box(&mut mesh, 1.0, -0.1, -0.5);
-        let inside = |p: Vec3, x0: f32| p.x > x0 && p.x < x0 + 1.0 && p.z > -0.5 && p.z < 0.5;
         let (s, stats) = surfelize_with_bvh(&mesh, 40_000);
-        // Nothing on the floor under either box, nor on the standing box's bottom.
-        let on_floor = |k: usize| s.position[k].y.abs() < 1e-5;
+        // Inside a footprint by more than a tenth of a radius (a probe from right at a
+        // box's side may pass under it: that surfel's disk lies mostly outside anyway).
+        let m = 0.1 * stats.surfel_radius;
+        let inside = |p: Vec3, x0: f32| p.x > x0 + m && p.x < x0 + 1.0 - m && p.z > -0.5 + m && p.z < 0.5 - m;
+        // Nothing on the floor under either box (the standing box's bottom stays).
+        let on_floor = |k: usize| s.position[k].y.abs() < 1e-5 && s.normal[k].y > 0.5;
         for k in 0..s.len() {
             let p = s.position[k];
             assert!(!(on_floor(k) && (inside(p, -2.0) || inside(p, 1.0))), "a surfel under a box at {p}");
         }
-        // The standing box's bottom and the floor under it (1 each), in A's stead.
-        assert!((stats.contact_area - 2.0).abs() < 1e-6, "{}", stats.contact_area);
+        // The floor under the standing box, in A's stead (from the candidates that went,
+        // so to sampling precision).
+        assert!((stats.contact_area - 1.0).abs() < 0.02, "{}", stats.contact_area);
         // The floor inside the sunk box, its A/N share per surfel.
         let share = std::f64::consts::PI * f64::from(stats.surfel_radius).powi(2);
         let buried_area = stats.buried as f64 * share;
         assert!((buried_area - 1.0).abs() < 0.05, "buried {} surfels, {buried_area:.3} of area", stats.buried);
         // The floor around the boxes keeps its density: 34 of its 36 units of area are
-        // open, less the 0.4 sunk box sides below it, which stay (seen from below).
-        let floor = (0..s.len()).filter(|&k| on_floor(k) && s.normal[k].y > 0.5).count() as f64 * share;
+        // open.
+        let floor = (0..s.len()).filter(|&k| on_floor(k)).count() as f64 * share;
         assert!((floor - 34.0).abs() < 0.3, "{floor}");
         // Without a BVH nothing gives way.
         let params = SurfelizeParams { density: SurfelDensity::Count(40_000), seed: 3, candidate_ratio: 3.0 };
@@ -781,5 +802,19 @@ mod tests {
         let (s, stats) = surfelize_with_bvh(&mesh, 20_000);
         assert_eq!((stats.contact_area, stats.buried), (0.0, 0));
         assert_eq!(s.len(), 20_000);
+        // A box standing on a table top given as two faces back to back: the top under
+        // the box goes, its underside stays whole (it is seen from below).
+        let mut mesh = TriangleMesh::default();
+        quad(&mut mesh, Vec3::new(-2.0, 0.0, -2.0), Vec3::Z * 4.0, Vec3::X * 4.0, 0);
+        quad(&mut mesh, Vec3::new(-2.0, 0.0, -2.0), Vec3::X * 4.0, Vec3::Z * 4.0, 0);
+        unit_box(&mut mesh, -0.5, 0.0, -0.5);
+        let (s, stats) = surfelize_with_bvh(&mesh, 20_000);
+        let share = std::f64::consts::PI * f64::from(stats.surfel_radius).powi(2);
+        let at_top = |k: usize| s.position[k].y.abs() < 1e-5;
+        let under = (0..s.len()).filter(|&k| at_top(k) && s.normal[k].y < -0.5).count() as f64 * share;
+        let over = (0..s.len()).filter(|&k| at_top(k) && s.normal[k].y > 0.5).count() as f64 * share;
+        // Underneath: the table's underside and the box's bottom, one surface twice over
+        // the footprint (coincident faces: counted once), 16 in all; on top 16 less 1.
+        assert!((under - 16.0).abs() < 0.3 && (over - 15.0).abs() < 0.3, "under {under:.2}, over {over:.2}");
     }
 }

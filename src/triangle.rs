@@ -109,8 +109,6 @@ pub struct PlaneOverlap {
     pub earlier: u32,
     /// Area of the overlap.
     pub area: f64,
-    /// A point inside the overlap (its vertices' mean).
-    pub point: Vec3,
     /// Whether the two face the same way (one face given twice) or opposite ways.
     pub same_facing: bool,
 }
@@ -120,7 +118,7 @@ pub struct PlaneOverlap {
 /// offset. Triangles of one plane are swept along an axis, so that only pairs whose
 /// bounds overlap are clipped against each other (Sutherland–Hodgman, exact for convex
 /// polygons); with three or more layers the pairs overcount.
-fn plane_overlaps(positions: &[[Vec3; 3]]) -> Vec<PlaneOverlap> {
+pub fn plane_overlaps(positions: &[[Vec3; 3]]) -> Vec<PlaneOverlap> {
     use std::collections::HashMap;
     let extent = positions
         .iter()
@@ -182,23 +180,15 @@ fn plane_overlaps(positions: &[[Vec3; 3]]) -> Vec<PlaneOverlap> {
                 if yj.0 >= yi.1 || yi.0 >= yj.1 {
                     continue;
                 }
-                let Some((shared, centre)) = convex_overlap(&flat[i], &flat[j]) else { continue };
+                let shared = convex_overlap_area(&flat[i], &flat[j]);
                 // Neighbours sharing an edge meet in a line: rounding, not area.
                 if shared > 1e-9 * polygon_area(&flat[i]).abs().max(polygon_area(&flat[j]).abs()) {
                     let ((ti, up_i), (tj, up_j)) = (tris[i], tris[j]);
-                    // Lift the overlap's centre onto triangle i's plane.
-                    let v = positions[ti].map(|p| p.as_dvec3());
-                    let normal = (v[1] - v[0]).cross(v[2] - v[0]);
-                    let mut point = glam::DVec3::ZERO;
-                    (point[a], point[b]) = (centre[0], centre[1]);
-                    point[drop] = v[0][drop]
-                        - (normal[a] * (centre[0] - v[0][a]) + normal[b] * (centre[1] - v[0][b])) / normal[drop];
                     let (ti, tj) = (ti as u32, tj as u32);
                     pairs.push(PlaneOverlap {
                         later: ti.max(tj),
                         earlier: ti.min(tj),
                         area: shared * scale,
-                        point: point.as_vec3(),
                         same_facing: up_i == up_j,
                     });
                 }
@@ -225,9 +215,8 @@ fn polygon_area(p: &[[f64; 2]]) -> f64 {
         / 2.0
 }
 
-/// Area and vertex mean of the intersection of two triangles in the plane (either
-/// winding); `None` where they do not overlap.
-fn convex_overlap(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> Option<(f64, [f64; 2])> {
+/// Area of the intersection of two triangles in the plane (either winding).
+fn convex_overlap_area(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> f64 {
     let ccw = |q: &[[f64; 2]; 3]| if polygon_area(q) < 0.0 { [q[0], q[2], q[1]] } else { *q };
     let (t, u) = (ccw(t), ccw(u));
     let mut poly: Vec<[f64; 2]> = t.to_vec();
@@ -248,11 +237,10 @@ fn convex_overlap(t: &[[f64; 2]; 3], u: &[[f64; 2]; 3]) -> Option<(f64, [f64; 2]
         }
         poly = next;
         if poly.len() < 3 {
-            return None;
+            return 0.0;
         }
     }
-    let mean = poly.iter().fold([0.0, 0.0], |m, p| [m[0] + p[0], m[1] + p[1]]);
-    Some((polygon_area(&poly).abs(), [mean[0] / poly.len() as f64, mean[1] / poly.len() as f64]))
+    polygon_area(&poly).abs()
 }
 
 #[cfg(test)]
@@ -284,15 +272,16 @@ mod tests {
         let back: Vec<[Vec3; 3]> =
             quad.iter().chain(quad.iter().map(|t| [t[0], t[2], t[1]]).collect::<Vec<_>>().iter()).copied().collect();
         assert!(coincident_overlap(&back).abs() < 1e-9);
-        // ... which contact_pairs reports, with a point of each overlap in the plane.
+        // ... which contact_pairs reports, tilted planes alike.
         let contacts = contact_pairs(&back);
         assert!((contacts.iter().map(|o| o.area).sum::<f64>() - 4.0).abs() < 1e-6, "{contacts:?}");
-        for o in &contacts {
-            assert!(!o.same_facing && o.later >= 2 && o.earlier < 2);
-            assert!((o.point.y + 1.0).abs() < 1e-6 && o.point.x.abs() < 1.0 && o.point.z.abs() < 1.0, "{o:?}");
-            assert!(contains_coplanar(&back[o.earlier as usize], o.point));
-        }
+        assert!(contacts.iter().all(|o| !o.same_facing && o.later >= 2 && o.earlier < 2));
         assert!(contact_pairs(&both).is_empty(), "faces facing alike are no contact");
+        let flipped_half: Vec<[Vec3; 3]> =
+            quad.iter().map(|t| t.map(tilt)).chain(half.iter().map(|t| [t[0], t[2], t[1]].map(tilt))).collect();
+        let area: f64 = contact_pairs(&flipped_half).iter().map(|o| o.area).sum();
+        assert!((area - area_half).abs() < 1e-3 * area_half, "{area}");
+        assert!(coincident_overlap(&flipped_half).abs() < 1e-9);
     }
 
     use super::*;

@@ -6,8 +6,8 @@ use common::*;
 use std::io::Read;
 use std::process::{Command, Stdio};
 
-/// Surfelizes the Cornell box into `dir`/out (relative, so provenance paths match).
-/// Surfelizes the Cornell box into `dir/out` with `count` surfels asked for; returns how
+/// Surfelizes the Cornell box into `dir/out` (relative, so provenance paths match) with
+/// `count` surfels asked for; returns how
 /// many it got (a few percent fewer: none under the boxes, which stand on the floor).
 fn surfelize_cornell(dir: &std::path::Path, threads: &str, count: &str) -> usize {
     let scene = root().join("scenes/cornell-box/scene.toml");

@@ -102,7 +102,7 @@ fn body(args: Args) -> anyhow::Result<()> {
     }
     if stats.contact_area > 0.0 || stats.buried > 0 {
         ui.info(format!(
-            "{:.6} of surface area lies hidden where solids touch back to back (a box's bottom on the floor) and {} surfels lay inside closed solids; neither gets surfels",
+            "{:.6} of surface area lies hidden where solids touch back to back (the floor under a box standing on it) and {} surfels lay inside closed solids; neither gets surfels",
             stats.contact_area, stats.buried
         ));
     }
