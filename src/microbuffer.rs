@@ -53,9 +53,10 @@
 //! edges; near disks are rasterised exactly, by ray–disk tests through four subsample
 //! directions per texel in their cone, antialiased by the hits' distance to the rim.
 //!
-//! Measured (Cornell box front, 512², 4 spp, R = 16, σ = 0.1, per receiver, against a
-//! 4096-spp path-traced reference): beauty 1.82 % mean relative error, indirect 2.2 %,
-//! indirect mean ratio 0.966.
+//! Measured (Cornell box front, 512², 4 spp, R = 16, σ = 0.1, against a 4096-spp
+//! path-traced reference): beauty 1.75 % mean relative error per receiver, 1.89 % by
+//! default (factorized and interpolated), whose indirect layer is 3 % too dark on
+//! average (mean ratio 0.970), most of it where several surfaces share texels at R 16.
 
 use crate::Rgb;
 use crate::sampling::{orthonormal_basis, square_to_disk};
