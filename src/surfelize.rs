@@ -18,8 +18,8 @@
 //!    one-sided face: the floor under a box sunk into it) go, each with its A/N, so that
 //!    the count ends short of N.
 //! 3. Each survivor becomes a surfel of area A/N (equal-area disks whose areas sum to the
-//!    surface area less the buried share, as in Christensen 2008 §3), with the interpolated shading normal, the
-//!    triangle's material and that material's reflectance — for a textured material the
+//!    surface area less the buried share, as in Christensen 2008 §3), with the
+//!    interpolated shading normal, the triangle's material and that material's reflectance — for a textured material the
 //!    texture's mean over the surfel's disk ([`Shading::surfel_reflectance`]), not a point
 //!    sample. Candidates on parts a cut-out mask removes are dropped before step 2, and the
 //!    count and disk area follow the area that remains.
@@ -135,8 +135,8 @@ pub struct SurfelizeStats {
     /// Area that coincident faces (one face given twice, triangulated differently)
     /// counted twice, left out of A ([`triangle::coincident_overlap`]).
     pub coincident_area: f64,
-    /// Area of faces hidden back to back where two solids touch (both faces counted),
-    /// left out of A ([`triangle::contact_pairs`]).
+    /// Area of faces hidden back to back where a solid stands on them (the floor under
+    /// a box), left out of A ([`triangle::contact_pairs`]).
     pub contact_area: f64,
     /// Surfels dropped for lying inside a closed solid ([`buried`]), each with its A/N.
     pub buried: u64,
@@ -223,8 +223,8 @@ fn looks_inside(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, d: Vec3
 /// Whether a surfel at `p` on a face of normal `n` lies inside a closed solid (the floor
 /// under a box sunk into it): every probe, along `n` and in two rings of eight at 45°
 /// and 80° from it, meets the back of a one-sided face first. Such a surfel is never
-/// seen, but it would stand black behind the solid in every microbuffer, as one more layer to share the
-/// texels the solid's outline cuts (the Cornell box's large box stands 1 cm into the
+/// seen, but it would stand black behind the solid in every microbuffer, as one more
+/// layer to share the texels the solid's outline cuts (the Cornell box's large box stands 1 cm into the
 /// floor). All must agree, so that a face with its winding flipped (a canopy facing up
 /// over the floor), or a gap in a wall, does not cost the surface in front of it its
 /// surfels: a hole lets light through, a surfel too many only dims a little.
@@ -358,15 +358,31 @@ pub fn surfelize(
     let mut contact_area = 0.0;
     if let (Some(c), false) = (caster, contacts.is_empty()) {
         let before = kept_count;
+        let mut partners: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
         for o in &contacts {
-            for (face, other) in [(o.later, o.earlier), (o.earlier, o.later)] {
-                let (t, other) = (face as usize, &tris.positions[other as usize]);
-                let n = geometric[t];
-                for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
-                    let p = cand_position[i];
-                    if !removed[i] && triangle::contains_coplanar(other, p) && looks_inside(c, materials, p, n) {
-                        removed[i] = true;
-                    }
+            partners.entry(o.later).or_default().push(o.earlier);
+            partners.entry(o.earlier).or_default().push(o.later);
+        }
+        // Each face's candidates once, against its partners' bounds first (a floor
+        // under many boxes); the slack covers the plane's rounding.
+        for (&face, others) in &partners {
+            let t = face as usize;
+            let n = geometric[t];
+            let bounds: Vec<crate::bounds::Aabb> = others
+                .iter()
+                .map(|&f| {
+                    let b = crate::bounds::Aabb::from_points(&tris.positions[f as usize]);
+                    let slack = Vec3::splat(1e-5 * b.extent().max_element().max(f32::MIN_POSITIVE));
+                    crate::bounds::Aabb { min: b.min - slack, max: b.max + slack }
+                })
+                .collect();
+            for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
+                let p = cand_position[i];
+                let under = |(&f, b): (&u32, &crate::bounds::Aabb)| {
+                    b.contains(p) && triangle::contains_coplanar(&tris.positions[f as usize], p)
+                };
+                if !removed[i] && others.iter().zip(&bounds).any(under) && looks_inside(c, materials, p, n) {
+                    removed[i] = true;
                 }
             }
         }
