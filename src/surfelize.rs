@@ -6,7 +6,7 @@
 //!    of its share. Within a triangle they are R2 points (randomly shifted) mapped by the
 //!    low-distortion square→triangle map ([`crate::sampling`]), i.e. stratified.
 //!    Where faces coincide (one face given twice, triangulated differently: same plane,
-//!    same facing, overlapping; [`triangle::coincident_pairs`]), the later face's
+//!    same facing, overlapping; [`triangle::plane_overlaps`]), the later face's
 //!    candidates inside the earlier one are dropped and the overlap's area is counted
 //!    once, so such a region is sampled and weighted like any other. Where two solids
 //!    touch (faces back to back in one plane, [`triangle::contact_pairs`]), the face
@@ -332,20 +332,58 @@ pub fn surfelize(
     // cut-out mask removes, the candidates go and the surface they stood for with them,
     // so the target count and the disk area follow the area that remains.
     let mut removed = vec![false; total];
-    // The faces each face gives way to inside their outline.
-    let mut hiders: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
-    for o in &coincident {
-        hiders.entry(o.later).or_default().push(o.earlier);
-    }
-    for (&face, others) in &hiders {
-        let t = face as usize;
-        for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
-            removed[i] =
-                others.iter().any(|&f| triangle::contains_coplanar(&tris.positions[f as usize], cand_position[i]));
+    // Marks the candidates of each face of `pairs` (face, other) that lie inside one of
+    // its others and pass `goes`. Each face's candidates are scanned once, against its
+    // others' bounds first (a floor under many boxes); the bounds' slack covers how far
+    // apart two planes that plane_overlaps matched may lie (1e-4 in the normal, 1e-6 of
+    // the scene's extent in offset).
+    let scene_extent =
+        tris.positions.iter().flatten().filter(|p| p.is_finite()).fold(0.0f32, |m, p| m.max(p.abs().max_element()));
+    let drop_inside = |removed: &mut [bool], pairs: &[(u32, u32)], goes: &dyn Fn(usize, Vec3) -> bool| {
+        let mut others_of: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
+        for &(face, other) in pairs {
+            others_of.entry(face).or_default().push(other);
         }
-    }
+        for (&face, others) in &others_of {
+            let t = face as usize;
+            let bounds: Vec<crate::bounds::Aabb> = others
+                .iter()
+                .map(|&f| {
+                    let b = crate::bounds::Aabb::from_points(&tris.positions[f as usize]);
+                    let slack = Vec3::splat(2e-4 * scene_extent + 1e-5 * b.extent().max_element());
+                    crate::bounds::Aabb { min: b.min - slack, max: b.max + slack }
+                })
+                .collect();
+            for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
+                let p = cand_position[i];
+                let inside = |(&f, b): (&u32, &crate::bounds::Aabb)| {
+                    b.contains(p) && triangle::contains_coplanar(&tris.positions[f as usize], p)
+                };
+                if !removed[i] && others.iter().zip(&bounds).any(inside) && goes(t, p) {
+                    removed[i] = true;
+                }
+            }
+        }
+    };
+    // A later coincident face gives way to the earlier one inside its outline.
+    let later_first: Vec<(u32, u32)> = coincident.iter().map(|o| (o.later, o.earlier)).collect();
+    drop_inside(&mut removed, &later_first, &|_, _| true);
     let mut kept_count = removed.par_iter().filter(|&&r| !r).count();
     let mut total_area = surface_area;
+    // Candidates gone for good (hidden contacts, cut-outs) take the surface they stood
+    // for with them: the area and the target follow the share of `kept_count` that
+    // remains, which this returns.
+    let follow_kept = |removed: &[bool], kept_count: &mut usize, total_area: &mut f64, target: &mut u64| {
+        let before = *kept_count;
+        *kept_count = removed.par_iter().filter(|&&r| !r).count();
+        if *kept_count == 0 {
+            return Err(SurfelizeError::NoArea);
+        }
+        let kept = *kept_count as f64 / before.max(1) as f64;
+        *total_area *= kept;
+        *target = ((*target as f64 * kept).round() as u64).max(1);
+        Ok(kept)
+    };
     // Two solids touching (a box standing on the floor) have faces back to back in one
     // plane, and the one that looks into a closed solid (the floor under the box) can
     // be seen from nowhere. Its surfels would still crowd every microbuffer texel the
@@ -357,46 +395,14 @@ pub fn surfelize(
     // as two faces back to back, whose underside must stay.
     let mut contact_area = 0.0;
     if let (Some(c), false) = (caster, contacts.is_empty()) {
-        let before = kept_count;
-        let mut partners: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
-        for o in &contacts {
-            partners.entry(o.later).or_default().push(o.earlier);
-            partners.entry(o.earlier).or_default().push(o.later);
-        }
-        // Each face's candidates once, against its partners' bounds first (a floor
-        // under many boxes); the slack covers the plane's rounding.
-        for (&face, others) in &partners {
-            let t = face as usize;
-            let n = geometric[t];
-            let bounds: Vec<crate::bounds::Aabb> = others
-                .iter()
-                .map(|&f| {
-                    let b = crate::bounds::Aabb::from_points(&tris.positions[f as usize]);
-                    let slack = Vec3::splat(1e-5 * b.extent().max_element().max(f32::MIN_POSITIVE));
-                    crate::bounds::Aabb { min: b.min - slack, max: b.max + slack }
-                })
-                .collect();
-            for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
-                let p = cand_position[i];
-                let under = |(&f, b): (&u32, &crate::bounds::Aabb)| {
-                    b.contains(p) && triangle::contains_coplanar(&tris.positions[f as usize], p)
-                };
-                if !removed[i] && others.iter().zip(&bounds).any(under) && looks_inside(c, materials, p, n) {
-                    removed[i] = true;
-                }
-            }
-        }
-        kept_count = removed.par_iter().filter(|&&r| !r).count();
-        if kept_count == 0 {
-            return Err(SurfelizeError::NoArea);
-        }
-        let kept = kept_count as f64 / before.max(1) as f64;
-        contact_area = total_area * (1.0 - kept);
-        total_area *= kept;
-        target = ((target as f64 * kept).round() as u64).max(1);
+        let both_ways: Vec<(u32, u32)> =
+            contacts.iter().flat_map(|o| [(o.later, o.earlier), (o.earlier, o.later)]).collect();
+        drop_inside(&mut removed, &both_ways, &|t, p| looks_inside(c, materials, p, geometric[t]));
+        let area_before = total_area;
+        follow_kept(&removed, &mut kept_count, &mut total_area, &mut target)?;
+        contact_area = area_before - total_area;
     }
     if shading.has_cutouts() {
-        let before = kept_count;
         removed.par_iter_mut().enumerate().for_each(|(i, r)| {
             if !*r {
                 let t = cand_triangle[i] as usize;
@@ -404,13 +410,7 @@ pub fn surfelize(
                 *r = shading.cut_out(&materials[tris.material[t] as usize], uv);
             }
         });
-        kept_count = removed.par_iter().filter(|&&r| !r).count();
-        if kept_count == 0 {
-            return Err(SurfelizeError::NoArea);
-        }
-        let kept = kept_count as f64 / before.max(1) as f64;
-        total_area *= kept;
-        target = ((target as f64 * kept).round() as u64).max(1);
+        follow_kept(&removed, &mut kept_count, &mut total_area, &mut target)?;
     }
 
     // 2. Grid cells of size 2·r_max, Morton-sorted; then elimination per tile. The sort

@@ -86,13 +86,7 @@ pub fn interpolate2(v: &[Vec2; 3], b: Vec2) -> Vec2 {
 /// face opposite ways are two surfaces (a zero-thickness wall, or two solids touching:
 /// [`contact_pairs`]) and are not counted.
 pub fn coincident_overlap(positions: &[[Vec3; 3]]) -> f64 {
-    coincident_pairs(positions).iter().map(|p| p.2).sum()
-}
-
-/// The pairs of [`coincident_overlap`]: (later triangle, earlier triangle, overlap area),
-/// sorted, so that the later face of each pair can give way to the earlier one.
-pub fn coincident_pairs(positions: &[[Vec3; 3]]) -> Vec<(u32, u32, f64)> {
-    plane_overlaps(positions).into_iter().filter(|o| o.same_facing).map(|o| (o.later, o.earlier, o.area)).collect()
+    plane_overlaps(positions).iter().filter(|o| o.same_facing).map(|o| o.area).sum()
 }
 
 /// The pairs of triangles that lie in one plane, face opposite ways and overlap: the
