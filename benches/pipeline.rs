@@ -172,7 +172,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);
             Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, 128, 128)
         };
-        let sampler = pbgi::path_tracer::LightSampler::new(lights, caster, &scene.materials, 2.0);
+        let sampler = pbgi::path_tracer::LightSampler::new(lights, caster, 2.0);
         let tracer = pbgi::path_tracer::Tracer {
             caster,
             materials: &scene.materials,

@@ -1,7 +1,8 @@
 //! Direct irradiance at a point from every light, with shadow rays: the light code shared
 //! by bake-direct and gather.
 //!
-//! - **Polygonal lights** (quads and emissive triangles): the unoccluded irradiance is
+//! - **Polygonal lights** (quads and emissive triangles; two emissive triangles that
+//!   form a parallelogram, a quad light as modelled, are one quad): the unoccluded irradiance is
 //!   exact, by Lambert's formula for a uniformly emitting polygon: with the polygon clipped
 //!   to the receiver's upper half-space and a_i its vertices relative to the receiver,
 //!   the vector irradiance is Φ = L/2 · Σ_i Θ_i γ_i (Θ_i the angle subtended by edge i,
@@ -40,7 +41,13 @@ pub struct PolygonLight {
     pub normal: Vec3,
     pub radiance: Rgb,
     pub two_sided: bool,
+    /// The emissive triangles it is made of ([`NO_TRIANGLE`] where none: an explicit
+    /// quad, or the second entry of a lone triangle). Rays can hit these.
+    pub triangles: [u32; 2],
 }
+
+/// Marks an unused [`PolygonLight::triangles`] entry.
+pub const NO_TRIANGLE: u32 = u32::MAX;
 
 /// Every light of a scene, grouped by how it is evaluated.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -55,23 +62,45 @@ pub struct LightSet {
 }
 
 impl LightSet {
-    /// Emissive triangles (by material) and the explicit lights.
+    /// Emissive triangles (by material) and the explicit lights. Two emissive triangles
+    /// of one material that share an edge and together form a parallelogram (a quad
+    /// light exported as two triangles, as most are) become one quad: its shadow rays
+    /// then stratify the whole quad, and it costs one evaluation instead of two.
     pub fn collect(tris: Triangles<'_>, materials: &[Material], lights: &[Light]) -> Self {
         let mut set = LightSet::default();
-        for (t, &m) in tris.material.iter().enumerate() {
-            let mat = &materials[m as usize];
-            if !mat.is_emissive() {
-                continue;
-            }
+        let emissive: Vec<(usize, Vec3)> = tris
+            .material
+            .iter()
+            .enumerate()
+            .filter(|&(_, &m)| materials[m as usize].is_emissive())
+            .filter_map(|(t, _)| crate::triangle::geometric_normal(&tris.positions[t]).map(|n| (t, n)))
+            .collect();
+        let partner = parallelogram_partners(tris, &emissive);
+        for (k, &(t, normal)) in emissive.iter().enumerate() {
+            let mat = &materials[tris.material[t] as usize];
             let v = tris.positions[t];
-            let Some(normal) = crate::triangle::geometric_normal(&v) else { continue };
-            set.polygons.push(PolygonLight {
-                vertices: [v[0], v[1], v[2], v[2]],
-                count: 3,
-                normal,
-                radiance: mat.emission,
-                two_sided: mat.two_sided,
-            });
+            let light = match partner[k] {
+                Pairing::Alone => PolygonLight {
+                    vertices: [v[0], v[1], v[2], v[2]],
+                    count: 3,
+                    normal,
+                    radiance: mat.emission,
+                    two_sided: mat.two_sided,
+                    triangles: [t as u32, NO_TRIANGLE],
+                },
+                Pairing::First { other, edge, opposite } => PolygonLight {
+                    // Counter-clockwise about the normal: the shared edge's start, the other
+                    // triangle's far corner, the edge's end, this triangle's far corner.
+                    vertices: [v[edge], opposite, v[(edge + 1) % 3], v[(edge + 2) % 3]],
+                    count: 4,
+                    normal,
+                    radiance: mat.emission,
+                    two_sided: mat.two_sided,
+                    triangles: [t as u32, other as u32],
+                },
+                Pairing::Second => continue,
+            };
+            set.polygons.push(light);
         }
         for l in lights {
             match l.kind {
@@ -82,6 +111,7 @@ impl LightSet {
                         normal: edge_u.cross(edge_v).normalize(),
                         radiance,
                         two_sided,
+                        triangles: [NO_TRIANGLE; 2],
                     });
                 }
                 LightKind::Point { .. } | LightKind::Spot { .. } => set.punctual.push(l.kind),
@@ -102,6 +132,72 @@ impl LightSet {
     pub fn len(&self) -> usize {
         self.polygons.len() + self.punctual.len() + self.directional.len() + usize::from(self.sky != Rgb::ZERO)
     }
+}
+
+/// How an emissive triangle enters the light set.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Pairing {
+    Alone,
+    /// It and triangle `other` form a parallelogram across its edge `edge`
+    /// (vertices `edge`, `edge + 1`); `opposite` is the other's far corner.
+    First {
+        other: usize,
+        edge: usize,
+        opposite: Vec3,
+    },
+    /// Part of an earlier triangle's quad.
+    Second,
+}
+
+/// Pairs emissive triangles (triangle, unit normal) into parallelograms: same material,
+/// one edge shared with opposite windings, normals within 1e-4 rad, and the far corners
+/// mirror each other through the edge's midpoint (to 1e-5 of the edge). Each triangle
+/// takes the first partner that fits, in triangle order, so the result is deterministic.
+fn parallelogram_partners(tris: Triangles<'_>, emissive: &[(usize, Vec3)]) -> Vec<Pairing> {
+    use std::collections::HashMap;
+    let bits = |p: Vec3| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+    // Directed edge (from, to) of each not yet paired triangle → its index in `emissive`.
+    let mut open: HashMap<([u32; 3], [u32; 3]), usize> = HashMap::new();
+    let mut pairing = vec![Pairing::Alone; emissive.len()];
+    for (k, &(t, normal)) in emissive.iter().enumerate() {
+        let v = tris.positions[t];
+        let found = (0..3).find_map(|e| {
+            let (a, b, far) = (v[e], v[(e + 1) % 3], v[(e + 2) % 3]);
+            let &j = open.get(&(bits(b), bits(a)))?;
+            let (u, un) = emissive[j];
+            let w = tris.positions[u];
+            let edge_len = (b - a).length();
+            let fits = pairing[j] == Pairing::Alone
+                && tris.material[u] == tris.material[t]
+                && un.dot(normal) > 0.0
+                && un.cross(normal).length() < 1e-4
+                && (0..3).any(|f| {
+                    // The other's far corner is the one not on the shared edge.
+                    let q = w[f];
+                    q != a && q != b && ((q + far) - (a + b)).length() <= 1e-5 * edge_len
+                });
+            fits.then_some((j, e))
+        });
+        match found {
+            Some((j, e)) => {
+                // Triangle j comes first; its edge is (b, a) of this one's edge e.
+                let (a, b, far) = (v[e], v[(e + 1) % 3], v[(e + 2) % 3]);
+                let w = tris.positions[emissive[j].0];
+                let edge = (0..3).find(|&f| w[f] == b && w[(f + 1) % 3] == a).unwrap_or(0);
+                pairing[j] = Pairing::First { other: t, edge, opposite: far };
+                pairing[k] = Pairing::Second;
+                for f in 0..3 {
+                    open.remove(&(bits(w[f]), bits(w[(f + 1) % 3])));
+                }
+            }
+            None => {
+                for e in 0..3 {
+                    open.entry((bits(v[e]), bits(v[(e + 1) % 3]))).or_insert(k);
+                }
+            }
+        }
+    }
+    pairing
 }
 
 /// Shadow rays per light.
@@ -326,10 +422,21 @@ pub fn irradiance_in(
                 scratch.areas.push(a);
                 area += a;
             }
+            // A quad that the horizon does not cut (every quad light is a parallelogram)
+            // is sampled through its own parameterisation, which keeps the sequence's
+            // stratification; cutting the square into two fan triangles broke it, and
+            // 16 shadow rays over the Cornell box's light gave more error than 8 + 8 over
+            // its two triangles.
+            let parallelogram =
+                (light.count == 4 && clipped[..] == poly[..]).then(|| (poly[0], poly[1] - poly[0], poly[3] - poly[0]));
             let (shift, first) = run_of(sequence, this, counts.light, rng);
             let (mut seen, mut all) = (0.0f64, 0.0f64);
             for k in 0..counts.light {
-                let q = sample_polygon(clipped, &scratch.areas, area, r2(first + u64::from(k), shift));
+                let u = r2(first + u64::from(k), shift);
+                let q = match parallelogram {
+                    Some((corner, e1, e2)) => corner + u.x * e1 + u.y * e2,
+                    None => sample_polygon(clipped, &scratch.areas, area, u),
+                };
                 let d = q - r.position;
                 let d2 = d.length_squared();
                 let w = f64::from((n.dot(d)).max(0.0) * light.normal.dot(d).abs() / (d2 * d2).max(f32::MIN_POSITIVE));
@@ -446,6 +553,7 @@ mod tests {
                 normal: -Vec3::Y,
                 radiance: Rgb::splat(radiance),
                 two_sided: false,
+                triangles: [NO_TRIANGLE; 2],
             }],
             ..Default::default()
         }
@@ -489,6 +597,113 @@ mod tests {
             let expected = parallel_square(1.0, 0.5, f64::from(x));
             assert!(((f64::from(e.x) - expected) / expected).abs() < 5e-3, "x {x}: {} vs {expected}", e.x);
         }
+    }
+
+    fn lamp(name: &str, radiance: f32) -> Material {
+        Material { emission: Rgb::splat(radiance), ..Material::default_diffuse(name) }
+    }
+
+    #[test]
+    fn two_triangles_of_a_quad_are_one_quad_light_and_other_pairs_stay_apart() {
+        let (a, b, c, d) =
+            (Vec3::new(0.0, 1.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(1.0, 1.0, 1.0), Vec3::new(0.0, 1.0, 1.0));
+        let materials = [lamp("lamp", 2.0), lamp("other", 2.0)];
+        let set_of = |faces: &[([Vec3; 3], u32)]| {
+            let mut mesh = TriangleMesh::default();
+            for &(v, m) in faces {
+                mesh.push(v, [-Vec3::Y; 3], [Vec2::ZERO; 3], m);
+            }
+            LightSet::collect(mesh.view(), &materials, &[])
+        };
+        // Facing down (clockwise seen from above), split along either diagonal, in
+        // either order.
+        for faces in
+            [[([a, b, c], 0), ([a, c, d], 0)], [([b, c, d], 0), ([a, b, d], 0)], [([a, c, d], 0), ([a, b, c], 0)]]
+        {
+            let set = set_of(&faces);
+            assert_eq!(set.polygons.len(), 1, "{faces:?}");
+            let quad = set.polygons[0];
+            assert_eq!((quad.count, quad.triangles), (4, [0, 1]));
+            // A parallelogram, wound about its normal (down).
+            let v = quad.vertices;
+            assert!((v[0] + v[2] - v[1] - v[3]).length() < 1e-6, "{v:?}");
+            assert!((v[1] - v[0]).cross(v[3] - v[0]).normalize().dot(quad.normal) > 0.999);
+            assert!((quad.normal + Vec3::Y).length() < 1e-6);
+            // It lights a point below as the two triangles do (Lambert's formula, exact).
+            let p = Vec3::new(0.3, 0.0, 0.6);
+            let one = polygon_vector_irradiance(&v, p).dot(Vec3::Y);
+            let two: f32 = faces.iter().map(|(t, _)| polygon_vector_irradiance(t, p).dot(Vec3::Y)).sum();
+            assert!((one - two).abs() < 1e-5 * two, "{one} against {two}");
+        }
+        // Different materials, a kite (not a parallelogram), a fold out of plane, and a
+        // triangle sharing a corner only: no merge.
+        let kite = Vec3::new(0.2, 1.0, -0.9);
+        let fold = Vec3::new(1.0, 1.3, -1.0);
+        for faces in [
+            [([a, b, c], 0), ([a, c, d], 1)],
+            [([a, b, c], 0), ([b, a, kite], 0)],
+            [([a, b, c], 0), ([b, a, fold], 0)],
+            [([a, b, c], 0), ([a, Vec3::new(-1.0, 1.0, 0.0), Vec3::new(0.0, 1.0, -1.0)], 0)],
+        ] {
+            let set = set_of(&faces);
+            assert_eq!(set.polygons.len(), 2, "{faces:?}");
+            assert!(set.polygons.iter().all(|p| p.count == 3 && p.triangles[1] == NO_TRIANGLE));
+        }
+        // Three triangles: the first two pair, the third stays alone.
+        let e = Vec3::new(2.0, 1.0, 1.0);
+        let set = set_of(&[([a, b, c], 0), ([a, c, d], 0), ([c, b, e], 0)]);
+        assert_eq!(set.polygons.iter().map(|p| p.count).collect::<Vec<_>>(), [4, 3]);
+        assert_eq!(set.polygons[1].triangles, [2, NO_TRIANGLE]);
+    }
+
+    #[test]
+    fn an_unclipped_quad_is_sampled_through_its_own_square() {
+        // A receiver under a quad light whose left half an occluder hides: 16 shadow rays
+        // of one R2 run over the quad's own parameter square find the visible half with
+        // less squared error than 8 + 8 over its two triangles (the quad as two emissive
+        // triangles, before they were merged), over 256 shifts of the run.
+        let mut mesh = TriangleMesh::default();
+        let (o0, o1, o2, o3) = (
+            Vec3::new(-5.0, 0.5, -5.0),
+            Vec3::new(0.0, 0.5, -5.0),
+            Vec3::new(0.0, 0.5, 5.0),
+            Vec3::new(-5.0, 0.5, 5.0),
+        );
+        mesh.push([o0, o2, o1], [Vec3::Y; 3], [Vec2::ZERO; 3], 0);
+        mesh.push([o0, o3, o2], [Vec3::Y; 3], [Vec2::ZERO; 3], 0);
+        let b = raycast::build(&mesh.positions);
+        let caster = RayCaster::new(&b.nodes, mesh.view());
+        let quad = square_light(1.0, 1.0, 1.0);
+        let q = quad.polygons[0];
+        let half = |v: [Vec3; 3]| PolygonLight { vertices: [v[0], v[1], v[2], v[2]], count: 3, ..q };
+        let v = q.vertices;
+        let halves =
+            LightSet { polygons: vec![half([v[0], v[1], v[2]]), half([v[0], v[2], v[3]])], ..Default::default() };
+        let r = Receiver { position: Vec3::ZERO, normal: Vec3::Y, geometric: Vec3::Y };
+        let exact = 0.5 * polygon_vector_irradiance(&v, r.position).dot(r.normal);
+        let squared_error = |set: &LightSet, rays: u32| {
+            (0..256u64)
+                .map(|k| {
+                    let mut rng = Pcg32::new(9, k);
+                    let seq = PixelSequence { shift: Vec2::new(rng.next_f32(), rng.next_f32()), sample: 0 };
+                    let counts = SampleCounts { light: rays, sky: 0 };
+                    let e = irradiance_in(
+                        &caster,
+                        set,
+                        &r,
+                        counts,
+                        Some(seq),
+                        &mut rng,
+                        &mut Scratch::default(),
+                        &mut vec![],
+                    );
+                    f64::from((e.x - exact) / exact).powi(2)
+                })
+                .sum::<f64>()
+                / 256.0
+        };
+        let (whole, split) = (squared_error(&quad, 16), squared_error(&halves, 8));
+        assert!(whole < 0.3 * split, "quad {whole:.2e} against two triangles {split:.2e}");
     }
 
     #[test]

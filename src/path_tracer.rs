@@ -19,7 +19,7 @@
 use crate::Rgb;
 use crate::bsdf::{self, Bsdf};
 use crate::camera::Camera;
-use crate::direct_light::{LightSet, PolygonLight};
+use crate::direct_light::{LightSet, NO_TRIANGLE, PolygonLight};
 use crate::light::LightKind;
 use crate::material::{Material, MaterialKind};
 use crate::raycast::{RayCaster, offset_ray_origin};
@@ -64,7 +64,7 @@ fn polygon_area(p: &PolygonLight) -> f32 {
 
 impl LightSampler {
     /// `scene_radius` scales the selection weight of lights at infinity.
-    pub fn new(lights: &LightSet, caster: &RayCaster<'_>, materials: &[Material], scene_radius: f32) -> Self {
+    pub fn new(lights: &LightSet, caster: &RayCaster<'_>, scene_radius: f32) -> Self {
         let lum = |c: Rgb| (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z).max(0.0);
         let mut emitters = Vec::new();
         let mut weight = Vec::new();
@@ -103,14 +103,13 @@ impl LightSampler {
             acc += p;
             cdf.push(acc);
         }
-        // Emissive triangles are the first polygons, in triangle order (LightSet::collect).
-        let tris = caster.triangles();
-        let mut of_triangle = vec![u32::MAX; tris.len()];
-        let mut next = 0u32;
-        for (t, &m) in tris.material.iter().enumerate() {
-            if materials[m as usize].is_emissive() && crate::triangle::geometric_normal(&tris.positions[t]).is_some() {
-                of_triangle[t] = next;
-                next += 1;
+        // The emitter a ray finds when it hits an emissive triangle: the polygon made of it.
+        let mut of_triangle = vec![u32::MAX; caster.triangles().len()];
+        for (e, p) in lights.polygons.iter().enumerate() {
+            for &t in p.triangles.iter().filter(|&&t| t != NO_TRIANGLE) {
+                if let Some(slot) = of_triangle.get_mut(t as usize) {
+                    *slot = e as u32;
+                }
             }
         }
         LightSampler { emitters, cdf, probability, of_triangle, sky }
@@ -223,8 +222,9 @@ impl Tracer<'_> {
                     return Rgb::ZERO;
                 }
                 let pdf = p_pick * d2 / (area * cos_l.abs());
-                // Emissive triangles can also be found by BSDF sampling; quads cannot.
-                let hittable = light.count == 3;
+                // Emissive triangles (and quads made of them) can also be found by BSDF
+                // sampling; explicit quads cannot.
+                let hittable = light.triangles[0] != NO_TRIANGLE;
                 let w = if hittable { power_heuristic(pdf, bsdf_pdf) } else { 1.0 };
                 fc * light.radiance * w / pdf
             }
@@ -518,7 +518,7 @@ mod tests {
         let (tris, nodes) = setup(mesh);
         let caster = RayCaster::new(&nodes, tris.view());
         let set = LightSet::collect(tris.view(), materials, lights);
-        let sampler = LightSampler::new(&set, &caster, materials, 1.0);
+        let sampler = LightSampler::new(&set, &caster, 1.0);
         let tracer =
             Tracer { caster: &caster, materials, textures: &[], sampler, params: TraceParams { max_depth, seed: 5 } };
         let camera = Camera::look_at(Vec3::ZERO, Vec3::new(0.3, 0.1, 1.0), Vec3::Y, 60.0, 16, 16);
@@ -618,7 +618,7 @@ mod tests {
         let materials = [mirror, lamp];
         let caster = RayCaster::new(&nodes, tris.view());
         let set = LightSet::collect(tris.view(), &materials, &[]);
-        let sampler = LightSampler::new(&set, &caster, &materials, 1.0);
+        let sampler = LightSampler::new(&set, &caster, 1.0);
         let tracer = Tracer {
             caster: &caster,
             materials: &materials,
@@ -648,7 +648,7 @@ mod tests {
         for lobe in [Lobe::Phong { exponent: 1e4 }, Lobe::Ggx { roughness: 1e-3 }] {
             let glossy = Material { kind: MaterialKind::Glossy { lobe }, ..materials[0].clone() };
             let materials = [glossy, materials[1].clone()];
-            let sampler = LightSampler::new(&set, &caster, &materials, 1.0);
+            let sampler = LightSampler::new(&set, &caster, 1.0);
             let tracer =
                 Tracer { materials: &materials, sampler, params: TraceParams { max_depth: None, seed: 2 }, ..tracer };
             let mut sums = vec![PixelSum::default(); 64];

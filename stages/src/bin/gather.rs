@@ -150,14 +150,13 @@ fn body(args: Args) -> anyhow::Result<()> {
             );
         }
         let write = Instant::now();
-        image_io::write_exr(&exr, &layers(&frame))?;
-        image_io::write_png(
-            &out.join(format!("{}.png", shot.name)),
-            frame.width as usize,
-            frame.height as usize,
-            &frame.beauty,
-            args.exposure,
-        )?;
+        let png = out.join(format!("{}.png", shot.name));
+        let (exr_written, png_written) = rayon::join(
+            || image_io::write_exr_half(&exr, &layers(&frame), HALF_LAYERS),
+            || image_io::write_png(&png, frame.width as usize, frame.height as usize, &frame.beauty, args.exposure),
+        );
+        exr_written?;
+        png_written?;
         if let Some((x, y)) = microbuffer {
             write_microbuffer(&refs, &camera, &params, x, y, &out, &shot.name, &ui)?;
         }
@@ -309,6 +308,9 @@ fn rgb_channels(name: &str, v: &[glam::Vec3]) -> Vec<(String, Vec<f32>)> {
 }
 
 /// The frame as EXR channels: `beauty.R` … plus bare `R, G, B` (the beauty) for viewers.
+/// Utility layers stored as half floats (the shading layers and depth stay 32-bit).
+const HALF_LAYERS: &[&str] = &["albedo", "normal", "ao"];
+
 fn layers(f: &Frame) -> ChannelImage {
     let mut channels = Vec::new();
     for (name, v) in [("", &f.beauty), ("beauty", &f.beauty), ("direct", &f.direct), ("indirect", &f.indirect)] {

@@ -85,7 +85,7 @@ fn body(args: Args) -> anyhow::Result<()> {
         caster: &caster,
         materials: &scene.materials,
         textures: &textures,
-        sampler: LightSampler::new(&lights, &caster, &scene.materials, radius.max(1e-6)),
+        sampler: LightSampler::new(&lights, &caster, radius.max(1e-6)),
         params,
     };
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
