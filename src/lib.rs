@@ -21,6 +21,7 @@ pub mod light;
 pub mod material;
 pub mod metrics;
 pub mod microbuffer;
+pub mod mipmap;
 pub mod morton;
 pub mod octree;
 pub mod path_tracer;

@@ -481,8 +481,12 @@ pub fn surfelize(
     }
     let buried_count = (before_burial - kept.len()) as u64;
 
-    // 3. Surfels from the survivors.
+    // 3. Surfels from the survivors. Textured reflectances are footprint means, taken
+    //    from each texture's mip pyramid (built here, once per texture).
     progress.phase("surfels", kept.len() as u64);
+    let pyramids: Vec<crate::mipmap::MipPyramid> =
+        shading.textures.par_iter().map(crate::mipmap::MipPyramid::new).collect();
+    let shading = &shading.with_pyramids(&pyramids);
     let normal = |s: usize| {
         let ti = sorted_triangles[s] as usize;
         let shading = triangle::interpolate(&tris.normals[ti], bary_of(ti, cand_index[s] as usize)).normalize_or_zero();

@@ -20,6 +20,8 @@
 //! footprints of a few texels, the nearest texel's value once the footprint covers
 //! [`NEAREST_FOOTPRINT_TEXELS`] or more (the mean of a piecewise-constant texture over the
 //! disk; a quarter of the texel reads, and Sponza's render error unchanged to 1e-6).
+//! surfelize averages footprints of 16 texels or more at a level of the texture's mip
+//! pyramid instead ([`crate::mipmap`]): half the error, and twice as fast on Sponza.
 //!
 //! **Material reflectance** ([`Shading`]): a `map_Kd` texture *replaces* `Kd`, as the
 //! Mitsuba scenes these OBJ files come from bind it (the MTL's `Kd` is then the untextured
@@ -81,7 +83,19 @@ fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
         // it is integral, and below 2^24 truncation is exact.
         let t = x as i64;
         let i = if t as f32 > x { t - 1 } else { t };
-        (i.rem_euclid(i64::from(n)) as u32, x - i as f32)
+        // Coordinates within a few repeats of the texture need no division (a 64-bit
+        // one costs as much as the rest of a lookup).
+        let n64 = i64::from(n);
+        let wrapped = if (0..n64).contains(&i) {
+            i
+        } else if (-n64..0).contains(&i) {
+            i + n64
+        } else if (0..i64::from(u32::MAX)).contains(&i) {
+            i64::from(i as u32 % n)
+        } else {
+            i.rem_euclid(n64)
+        };
+        (wrapped as u32, x - i as f32)
     } else {
         // Integral already; only the wrap remains.
         ((x.rem_euclid(n as f32) as u32).min(n - 1), 0.0)
@@ -100,6 +114,13 @@ pub struct TextureImage {
 }
 
 impl TextureImage {
+    /// A `width × height` image whose texel at column x of row `row` (from the top) is
+    /// `f(x, row)`.
+    pub fn from_fn(name: &str, width: u32, height: u32, f: impl Fn(u32, u32) -> Texel) -> Self {
+        let texels = (0..height).flat_map(|row| (0..width).map(move |x| (x, row))).map(|(x, row)| f(x, row)).collect();
+        TextureImage { name: name.to_owned(), width, height, texels }
+    }
+
     pub fn view(&self) -> Texture<'_> {
         Texture { width: self.width, height: self.height, texels: &self.texels }
     }
@@ -190,30 +211,47 @@ impl<'a> Texture<'a> {
         Sample { colour: linear_colour(&SRGB_TO_LINEAR, t), alpha: f32::from(t[3]) / 255.0 }
     }
 
+    /// Texels of this texture that the disk with radii images `du`, `dv` covers:
+    /// π·|du × dv| in texel units (infinite or NaN for a degenerate map).
+    #[inline]
+    pub fn footprint_texels(&self, du: Vec2, dv: Vec2) -> f32 {
+        let scale = Vec2::new(self.width as f32, self.height as f32);
+        let (a, b) = (du * scale, dv * scale);
+        std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs()
+    }
+
     /// The mean over a disk in texture space: centre `uv`, and the images `du`, `dv` of
     /// the disk's two unit radii (so the disk is uv + x·du + y·dv for x² + y² ≤ 1).
     pub fn disk_average(&self, uv: Vec2, du: Vec2, dv: Vec2) -> Sample {
-        let scale = Vec2::new(self.width as f32, self.height as f32);
-        // Texels the footprint covers: π·|du × dv| in texel units.
-        let (a, b) = (du * scale, dv * scale);
-        let texels = std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs();
+        let texels = self.footprint_texels(du, dv);
         let n = if texels.is_finite() { (texels.ceil() as usize).clamp(4, MAX_FOOTPRINT_SAMPLES) } else { 4 };
-        let mut sum = Sample::default();
-        let srgb = &*SRGB_TO_LINEAR;
         if texels >= NEAREST_FOOTPRINT_TEXELS {
             // Over many texels the mean of nearest texels at the stratified points is the
             // area mean as well as the bilinear one is, at a quarter of the texel reads.
+            let srgb = &*SRGB_TO_LINEAR;
+            let mut sum = Sample::default();
             for d in &FOOTPRINT_DISK[..n] {
                 let t = self.nearest(uv + d.x * du + d.y * dv);
                 sum.colour += linear_colour(srgb, t);
                 sum.alpha += f32::from(t[3]) / 255.0;
             }
+            let inv = 1.0 / n as f32;
+            Sample { colour: sum.colour * inv, alpha: sum.alpha * inv }
         } else {
-            for d in &FOOTPRINT_DISK[..n] {
-                let s = self.bilinear_with(srgb, uv + d.x * du + d.y * dv);
-                sum.colour += s.colour;
-                sum.alpha += s.alpha;
-            }
+            self.disk_average_bilinear(uv, du, dv, n)
+        }
+    }
+
+    /// The disk's mean from its first `n` stratified points (at most
+    /// [`MAX_FOOTPRINT_SAMPLES`]), each a bilinear lookup.
+    pub fn disk_average_bilinear(&self, uv: Vec2, du: Vec2, dv: Vec2, n: usize) -> Sample {
+        let n = n.clamp(1, MAX_FOOTPRINT_SAMPLES);
+        let srgb = &*SRGB_TO_LINEAR;
+        let mut sum = Sample::default();
+        for d in &FOOTPRINT_DISK[..n] {
+            let s = self.bilinear_with(srgb, uv + d.x * du + d.y * dv);
+            sum.colour += s.colour;
+            sum.alpha += s.alpha;
         }
         let inv = 1.0 / n as f32;
         Sample { colour: sum.colour * inv, alpha: sum.alpha * inv }
@@ -263,11 +301,20 @@ impl UvMap {
 pub struct Shading<'a> {
     pub materials: &'a [Material],
     pub textures: &'a [Texture<'a>],
+    /// Mip pyramids of `textures`, one each, for surfel footprints; empty to average
+    /// over the base texels alone.
+    pub pyramids: &'a [crate::mipmap::MipPyramid],
 }
 
 impl<'a> Shading<'a> {
     pub fn new(materials: &'a [Material], textures: &'a [Texture<'a>]) -> Self {
-        Shading { materials, textures }
+        Shading { materials, textures, pyramids: &[] }
+    }
+
+    /// The same shading with mip pyramids of its textures (in texture order) for
+    /// [`Self::surfel_reflectance`].
+    pub fn with_pyramids(self, pyramids: &'a [crate::mipmap::MipPyramid]) -> Self {
+        Shading { pyramids, ..self }
     }
 
     fn texture(&self, id: Option<u32>) -> Option<&Texture<'a>> {
@@ -320,7 +367,11 @@ impl<'a> Shading<'a> {
         }
         let Some(map) = UvMap::new(p, uv) else { return base };
         let (tangent, bitangent) = normal.any_orthonormal_pair();
-        t.disk_average(map.at(position), map.apply(radius * tangent), map.apply(radius * bitangent)).colour
+        let (uv, du, dv) = (map.at(position), map.apply(radius * tangent), map.apply(radius * bitangent));
+        match m.diffuse_texture.and_then(|i| self.pyramids.get(i as usize)) {
+            Some(pyramid) => pyramid.disk_average(t, uv, du, dv).colour,
+            None => t.disk_average(uv, du, dv).colour,
+        }
     }
 }
 
@@ -329,13 +380,7 @@ mod tests {
     use super::*;
 
     fn image(w: u32, h: u32, f: impl Fn(u32, u32) -> Texel) -> TextureImage {
-        let mut texels = Vec::new();
-        for row in 0..h {
-            for x in 0..w {
-                texels.push(f(x, row));
-            }
-        }
-        TextureImage { name: "t".into(), width: w, height: h, texels }
+        TextureImage::from_fn("t", w, h, f)
     }
 
     #[test]
