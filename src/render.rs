@@ -12,10 +12,11 @@
 //! receiver, and later samples reuse that result when they land on the same surface
 //! (normals within 18°, points within 1.5 pixel footprints); samples on another surface
 //! (silhouettes) gather their own. Indirect light is smooth over most of an image, so by
-//! default ([`RenderParams::interpolation`]) only the receivers of every other pixel in x
-//! and y are gathered first; a receiver between gathered neighbours on its own surface
-//! takes their mean when they agree within a tolerance (20 %), and is gathered otherwise
-//! (contact shadows, edges, small items). It is the screen-space form of irradiance
+//! default ([`RenderParams::interpolation`]) only the receivers of every 4th pixel in x
+//! and y are gathered first; then, halving the spacing twice, a receiver between done
+//! neighbours on its own surface takes their mean when they agree within a tolerance
+//! (20 %), and is gathered otherwise (contact shadows, edges, small items). It is the
+//! screen-space form of irradiance
 //! interpolation (Ward, Rubinstein and Clear, "A Ray Tracing Solution for Diffuse
 //! Interreflection", SIGGRAPH 1988), with the neighbours' agreement as the error test.
 //! One-sided surfaces seen from behind are black, as Mitsuba's `diffuse` is. Every
@@ -56,6 +57,10 @@ pub struct RenderParams {
     /// within it absolutely) take their mean instead of gathering
     /// ([`gather_receivers`]); `None` gathers every receiver.
     pub interpolation: Option<f32>,
+    /// Pixel spacing of the receivers interpolation gathers first (a power of two, at
+    /// least 2; [`INTERPOLATION_SPACING`] by default): the others are refined in
+    /// log2(spacing) passes.
+    pub interpolation_spacing: u32,
     pub seed: u64,
 }
 
@@ -68,6 +73,7 @@ impl Default for RenderParams {
             gather: GatherParams::default(),
             factorized: Some(FactorParams::default()),
             interpolation: Some(DEFAULT_INTERPOLATION_TOLERANCE),
+            interpolation_spacing: INTERPOLATION_SPACING,
             seed: 1,
         }
     }
@@ -79,7 +85,8 @@ impl Default for RenderParams {
 /// against 0.0418) and the same light at the box–floor contacts; on Sponza's atrium
 /// (640×360) 1.06× faster at the same error. The error stays put up to 0.3: where
 /// neighbours differ by a fifth, their mean is still the linear interpolation of a
-/// smooth change, and contacts and edges fail the same-surface test first.
+/// smooth change, and contacts and edges fail the same-surface test first. (Measured
+/// with a spacing of 2; at 4, 0.05 is no exacter than 0.2 either.)
 pub const DEFAULT_INTERPOLATION_TOLERANCE: f32 = 0.2;
 
 /// What the renderer reads.
@@ -407,17 +414,44 @@ fn on_same_surface(g: &ReceiverPoint, position: Vec3, normal: Vec3, reach: f32) 
     g.normal.dot(normal) > 0.95 && g.position.distance_squared(position) < reach * reach
 }
 
+/// Largest factorized cluster in interpolated gathering's passes ([`gather_receivers`]).
+pub const INTERPOLATED_MAX_RECEIVERS: usize = 8;
+
+/// Default pixel spacing of the receivers interpolation gathers first: every 4th pixel
+/// in x and y, refined in two passes (spacing 2, then 1).
+pub const INTERPOLATION_SPACING: u32 = 4;
+
+/// The refinement pass in which coordinate `c` of a tile `n` pixels long gets its value:
+/// 0 for multiples of `spacing` and the tile's last pixel (gathered first), else the
+/// pass whose half step h = spacing / 2^pass divides `c` (its neighbours c − h and
+/// c + h, clamped to the last pixel, are then of earlier passes).
+#[inline]
+fn refinement_pass(c: u32, n: u32, spacing: u32) -> u32 {
+    if c.is_multiple_of(spacing) || c + 1 == n {
+        return 0;
+    }
+    let mut pass = 1;
+    let mut step = spacing / 2;
+    while !c.is_multiple_of(step) {
+        step /= 2;
+        pass += 1;
+    }
+    pass
+}
+
 /// Fills `w.results` (indexed like `w.receivers`) with the indirect light of every
 /// receiver of the tile (`size` pixels): gathered, or interpolated.
 ///
-/// With interpolation, the first receivers of every other pixel in x and y (and of the
-/// tile's last row and column) are gathered first, with every second receiver of a
-/// pixel (silhouettes). A receiver between gathered neighbours (two, or four on the
-/// diagonals) takes their mean when all of them lie on its surface (normals within
-/// 18°, within two footprints, on its tangent plane) and their irradiance and ambient
-/// agree within the tolerance: where indirect light is smooth, which is most of an
-/// image, a quarter of the receivers carry it. The others (contact shadows, edges,
-/// small items) are gathered in a second pass.
+/// With interpolation, the first receivers of every [`INTERPOLATION_SPACING`]th pixel in
+/// x and y (and along the tile's last row and column) are gathered first, with every
+/// second receiver of a pixel (silhouettes). Then, pass by pass, the pixels halfway
+/// between those done (two, or four on the diagonals, h pixels away) take their mean
+/// when all of them lie on the pixel's surface (normals within 18°, within 2h
+/// footprints, on its tangent plane) and their irradiance and ambient agree within the
+/// tolerance; the others (contact shadows, edges, small items) are gathered before the
+/// next pass. Where indirect light is smooth, which is most of an image, a sixteenth of
+/// the receivers carry it (Ward and Heckbert's irradiance caching in screen space,
+/// refined hierarchically as a quadtree of pixels).
 fn gather_receivers(
     scene: &SceneRefs<'_>,
     tree: &GatherTree<'_>,
@@ -434,6 +468,16 @@ fn gather_receivers(
         gather_subset(scene, tree, params, w);
         return;
     };
+    // The receivers each pass gathers are scattered (a sixteenth of the pixels, then
+    // the few that fail), so a cluster of 32 of them would span a whole tile, up to the
+    // parallax bound: clusters of at most 8 add half the error in the same time (Cornell
+    // box, 4 spp: 1.83 % against 1.95 %, 1.33 s against 1.36 s).
+    let params = &RenderParams {
+        factorized: params
+            .factorized
+            .map(|f| FactorParams { max_receivers: f.max_receivers.min(INTERPOLATED_MAX_RECEIVERS), ..f }),
+        ..*params
+    };
     let (tw, th) = (size.x, size.y);
     w.first_of_pixel.clear();
     w.first_of_pixel.resize((tw * th) as usize, u32::MAX);
@@ -443,73 +487,87 @@ fn gather_receivers(
             w.first_of_pixel[p] = i as u32;
         }
     }
-    let is_anchor = |x: u32, y: u32| (x.is_multiple_of(2) && y.is_multiple_of(2)) || x + 1 == tw || y + 1 == th;
+    // A power of two of at least 2 (a bad value falls back to the default).
+    let spacing = match params.interpolation_spacing {
+        s if s >= 2 && s.is_power_of_two() => s,
+        _ => INTERPOLATION_SPACING,
+    };
+    let pass_of = |x: u32, y: u32| refinement_pass(x, tw, spacing).max(refinement_pass(y, th, spacing));
     for (i, r) in w.receivers.iter().enumerate() {
         let first = w.first_of_pixel[(r.pixel.y * tw + r.pixel.x) as usize] == i as u32;
-        if !first || is_anchor(r.pixel.x, r.pixel.y) {
+        if !first || pass_of(r.pixel.x, r.pixel.y) == 0 {
             w.to_gather.push(i as u32);
         }
     }
     gather_subset(scene, tree, params, w);
 
-    w.to_gather.clear();
-    for i in 0..n {
-        let r = w.receivers[i];
-        let (x, y) = (r.pixel.x, r.pixel.y);
-        if w.first_of_pixel[(y * tw + x) as usize] != i as u32 || is_anchor(x, y) {
-            continue;
-        }
-        let xs = if x % 2 == 1 { [x - 1, x + 1] } else { [x, x] };
-        let ys = if y % 2 == 1 { [y - 1, y + 1] } else { [y, y] };
-        let reach = 2.0 * w.footprints[i];
-        let (mut sum, mut lo, mut hi, mut count) = (Integral::default(), Integral::default(), Integral::default(), 0);
-        let mut agree = true;
-        'neighbours: for (k, &ny) in ys.iter().enumerate() {
-            for (l, &nx) in xs.iter().enumerate() {
-                if (k == 1 && ys[0] == ys[1]) || (l == 1 && xs[0] == xs[1]) {
-                    continue;
-                }
-                let a = w.first_of_pixel[(ny * tw + nx) as usize];
-                let same_surface = a != u32::MAX && {
-                    let g = &w.receivers[a as usize];
-                    on_same_surface(g, r.position, r.normal, reach)
-                        && r.normal.dot(g.position - r.position).abs() < 0.25 * w.footprints[i]
-                };
-                if !same_surface {
-                    agree = false;
-                    break 'neighbours;
-                }
-                let got = w.results[a as usize];
-                if count == 0 {
-                    (lo, hi) = (got, got);
-                } else {
-                    lo = Integral {
-                        irradiance: lo.irradiance.min(got.irradiance),
-                        ambient: lo.ambient.min(got.ambient),
+    let passes = spacing.trailing_zeros();
+    for pass in 1..=passes {
+        let h = spacing >> pass;
+        w.to_gather.clear();
+        for i in 0..n {
+            let r = w.receivers[i];
+            let (x, y) = (r.pixel.x, r.pixel.y);
+            if w.first_of_pixel[(y * tw + x) as usize] != i as u32 || pass_of(x, y) != pass {
+                continue;
+            }
+            // Along a coordinate of this pass, the neighbours h away; else the pixel's own.
+            let around = |c: u32, n: u32| {
+                if refinement_pass(c, n, spacing) == pass { [c - h, (c + h).min(n - 1)] } else { [c, c] }
+            };
+            let (xs, ys) = (around(x, tw), around(y, th));
+            let reach = 2.0 * h as f32 * w.footprints[i];
+            let off_plane = 0.25 * h as f32 * w.footprints[i];
+            let (mut sum, mut lo, mut hi, mut count) =
+                (Integral::default(), Integral::default(), Integral::default(), 0);
+            let mut agree = true;
+            'neighbours: for (k, &ny) in ys.iter().enumerate() {
+                for (l, &nx) in xs.iter().enumerate() {
+                    if (k == 1 && ys[0] == ys[1]) || (l == 1 && xs[0] == xs[1]) {
+                        continue;
+                    }
+                    let a = w.first_of_pixel[(ny * tw + nx) as usize];
+                    let same_surface = a != u32::MAX && {
+                        let g = &w.receivers[a as usize];
+                        on_same_surface(g, r.position, r.normal, reach)
+                            && r.normal.dot(g.position - r.position).abs() < off_plane
                     };
-                    hi = Integral {
-                        irradiance: hi.irradiance.max(got.irradiance),
-                        ambient: hi.ambient.max(got.ambient),
-                    };
+                    if !same_surface {
+                        agree = false;
+                        break 'neighbours;
+                    }
+                    let got = w.results[a as usize];
+                    if count == 0 {
+                        (lo, hi) = (got, got);
+                    } else {
+                        lo = Integral {
+                            irradiance: lo.irradiance.min(got.irradiance),
+                            ambient: lo.ambient.min(got.ambient),
+                        };
+                        hi = Integral {
+                            irradiance: hi.irradiance.max(got.irradiance),
+                            ambient: hi.ambient.max(got.ambient),
+                        };
+                    }
+                    sum.irradiance += got.irradiance;
+                    sum.ambient += got.ambient;
+                    count += 1;
                 }
-                sum.irradiance += got.irradiance;
-                sum.ambient += got.ambient;
-                count += 1;
+            }
+            agree = agree
+                && count > 0
+                && ((hi.irradiance - lo.irradiance).max_element() <= tolerance * hi.irradiance.max_element())
+                && hi.ambient - lo.ambient <= tolerance;
+            if agree {
+                let inv = 1.0 / count as f32;
+                w.results[i] = Integral { irradiance: sum.irradiance * inv, ambient: sum.ambient * inv };
+                w.stats.interpolated += 1;
+            } else {
+                w.to_gather.push(i as u32);
             }
         }
-        agree = agree
-            && count > 0
-            && ((hi.irradiance - lo.irradiance).max_element() <= tolerance * hi.irradiance.max_element())
-            && hi.ambient - lo.ambient <= tolerance;
-        if agree {
-            let inv = 1.0 / count as f32;
-            w.results[i] = Integral { irradiance: sum.irradiance * inv, ambient: sum.ambient * inv };
-            w.stats.interpolated += 1;
-        } else {
-            w.to_gather.push(i as u32);
-        }
+        gather_subset(scene, tree, params, w);
     }
-    gather_subset(scene, tree, params, w);
 }
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each

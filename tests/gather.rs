@@ -137,14 +137,19 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
     assert_eq!(none, 0);
     let (loose, loose_count) = render("loose", &["--per-receiver", "--interpolation", "0.1"]);
     let (tight, tight_count) = render("tight", &["--per-receiver", "--interpolation", "0.01"]);
-    // 96×96 pixels, three quarters of them between gathered neighbours; with 40 k
-    // surfels, a third of those agree within 10 % (at 512² and 100 k, two thirds at 5 %).
+    // 96×96 pixels, most of them between gathered neighbours; with 40 k surfels, a
+    // good part of those agree within 10 %.
     assert!(loose_count > 2000, "{loose_count} receivers interpolated at 10 %");
     assert!(tight_count < loose_count, "{tight_count} at 1 % against {loose_count} at 10 %");
-    // Every pixel is either gathered (equal to gathering all) or between its gathered
-    // neighbours: the pixels beside it at even coordinates (tiles are 16 pixels).
+    // Every pixel is either gathered (equal to gathering all) or interpolated from the
+    // cell of the spacing grid it lies in: within the range of the gathered values over
+    // that cell, corners and edges included (tiles are 16 pixels; the spacing is 4).
+    let spacing = pbgi::render::INTERPOLATION_SPACING as usize;
     let value = |img: &[f32], x: usize, y: usize| img[y * 96 + x];
-    let around = |c: usize| if c % 2 == 1 && c + 1 < 96 { vec![c - 1, c + 1] } else { vec![c] };
+    let cell = |c: usize| {
+        let start = c - c % spacing;
+        start..=(start + spacing).min(c - c % 16 + 15)
+    };
     for img in [&loose, &tight] {
         let mut between = 0;
         for y in 0..96 {
@@ -153,16 +158,12 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
                 if got == value(&every, x, y) {
                     continue;
                 }
-                let neighbours: Vec<f32> = around(y)
-                    .iter()
-                    .flat_map(|&ny| around(x).into_iter().map(move |nx| (nx, ny)))
+                let neighbours: Vec<f32> = cell(y)
+                    .flat_map(|ny| cell(x).map(move |nx| (nx, ny)))
                     .map(|(nx, ny)| value(&every, nx, ny))
                     .collect();
                 let (lo, hi) = neighbours.iter().fold((f32::INFINITY, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
-                assert!(
-                    got >= lo * (1.0 - 1e-5) && got <= hi * (1.0 + 1e-5),
-                    "({x}, {y}): {got} outside {neighbours:?}"
-                );
+                assert!(got >= lo * (1.0 - 1e-5) && got <= hi * (1.0 + 1e-5), "({x}, {y}): {got} outside [{lo}, {hi}]");
                 between += 1;
             }
         }

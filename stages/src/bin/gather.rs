@@ -61,6 +61,15 @@ struct Args {
     /// Gather every receiver, interpolating none.
     #[arg(long)]
     no_interpolation: bool,
+    /// Pixel spacing of the receivers interpolation gathers first, refined by halves
+    /// (2, 4, 8 or 16). Larger is faster where light is smooth.
+    #[arg(long, value_name = "N", default_value_t = pbgi::render::INTERPOLATION_SPACING, value_parser = |s: &str| -> Result<u32, String> {
+        match s.parse::<u32>() {
+            Ok(n) if [2, 4, 8, 16].contains(&n) => Ok(n),
+            _ => Err(format!("`{s}` is not one of 2, 4, 8, 16")),
+        }
+    })]
+    interpolation_spacing: u32,
     /// Samples per pixel (overrides the shot's spp).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]
     spp: Option<u32>,
@@ -197,6 +206,7 @@ fn body(args: Args) -> anyhow::Result<()> {
                 "seed": params.seed,
                 "indirect": tree.is_some(),
                 "interpolation": params.interpolation,
+                "interpolation_spacing": params.interpolation_spacing,
             },
             "seconds": { "load": load_s, "render": render_s, "write": write_s,
                          "gather_thread": stats.gather_thread_s, "shade_thread": stats.shade_thread_s },
@@ -261,6 +271,7 @@ fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderPa
         gather: g.params,
         factorized: g.factorized.map(|parallax| pbgi::factorized::FactorParams { parallax, ..Default::default() }),
         interpolation: if args.no_interpolation { None } else { args.interpolation.or(g.interpolation) },
+        interpolation_spacing: args.interpolation_spacing,
         seed: args.seed,
     };
     if let Some(v) = args.max_solid_angle {
