@@ -151,8 +151,11 @@ enum Pairing {
 
 /// Pairs emissive triangles (triangle, unit normal) into parallelograms: same material,
 /// one edge shared with opposite windings, normals within 1e-4 rad, and the far corners
-/// mirror each other through the edge's midpoint (to 1e-5 of the edge). Each triangle
-/// takes the first partner that fits, in triangle order, so the result is deterministic.
+/// mirror each other through the edge's midpoint (to 1e-5 of the edge, plus the
+/// rounding of the coordinates' size). Greedy, in triangle order: a triangle pairs with
+/// the earlier, still unpaired triangle that first opened one of its edges (its edges in
+/// order), if that one fits; merges a non-manifold mesh would allow may be missed, but
+/// the result is deterministic.
 fn parallelogram_partners(tris: Triangles<'_>, emissive: &[(usize, Vec3)]) -> Vec<Pairing> {
     use std::collections::HashMap;
     let bits = |p: Vec3| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
@@ -174,7 +177,10 @@ fn parallelogram_partners(tris: Triangles<'_>, emissive: &[(usize, Vec3)]) -> Ve
                 && (0..3).any(|f| {
                     // The other's far corner is the one not on the shared edge.
                     let q = w[f];
-                    q != a && q != b && ((q + far) - (a + b)).length() <= 1e-5 * edge_len
+                    q != a
+                        && q != b
+                        && ((q + far) - (a + b)).length()
+                            <= 1e-5 * edge_len + 8.0 * f32::EPSILON * (a.abs() + b.abs()).max_element()
                 });
             fits.then_some((j, e))
         });
@@ -649,6 +655,10 @@ mod tests {
             assert_eq!(set.polygons.len(), 2, "{faces:?}");
             assert!(set.polygons.iter().all(|p| p.count == 3 && p.triangles[1] == NO_TRIANGLE));
         }
+        // Far from the origin, where coordinates round to 1e-4, it still pairs.
+        let far = Vec3::new(1000.0, 0.0, -2000.0);
+        let set = set_of(&[([a + far, b + far, c + far], 0), ([a + far, c + far, d + far], 0)]);
+        assert_eq!(set.polygons.len(), 1);
         // Three triangles: the first two pair, the third stays alone.
         let e = Vec3::new(2.0, 1.0, 1.0);
         let set = set_of(&[([a, b, c], 0), ([a, c, d], 0), ([c, b, e], 0)]);

@@ -84,17 +84,21 @@ impl MipPyramid {
 
     /// The mean of `base` (the texture this pyramid was built over) over the disk
     /// uv + x·du + y·dv, x² + y² ≤ 1: at the base ([`Texture::disk_average`]) for a
-    /// footprint of fewer than [`LEVEL_FOOTPRINT_TEXELS`] texels, else at the level where
-    /// it covers 4–16 texels, from [`FOOTPRINT_SAMPLES`] bilinear lookups.
+    /// footprint of fewer than [`LEVEL_FOOTPRINT_TEXELS`] texels (or a degenerate one),
+    /// else at the first level where it covers fewer than that (4–16 texels when both
+    /// sides halve; levels of an elongated texture stop halving the side that reached
+    /// 1), from [`FOOTPRINT_SAMPLES`] bilinear lookups.
     pub fn disk_average(&self, base: &Texture<'_>, uv: Vec2, du: Vec2, dv: Vec2) -> Sample {
         let texels = base.footprint_texels(du, dv);
-        if !(texels >= LEVEL_FOOTPRINT_TEXELS) || self.levels.is_empty() {
+        if !(texels >= LEVEL_FOOTPRINT_TEXELS && texels.is_finite()) || self.levels.is_empty() {
             return base.disk_average(uv, du, dv);
         }
-        // The level where the footprint covers [4, 16) texels: T / 4^l < 16.
-        let wanted = ((texels / LEVEL_FOOTPRINT_TEXELS).log2() / 2.0).floor() as usize + 1;
-        let l = wanted.min(self.levels.len());
-        let level = self.levels[l - 1].view();
+        let level = self
+            .levels
+            .iter()
+            .map(TextureImage::view)
+            .find(|l| l.footprint_texels(du, dv) < LEVEL_FOOTPRINT_TEXELS)
+            .unwrap_or_else(|| self.levels[self.levels.len() - 1].view());
         level.disk_average_bilinear(uv, du, dv, FOOTPRINT_SAMPLES)
     }
 }
@@ -156,6 +160,24 @@ mod tests {
         }
         let (err_mip, err_base) = (err_mip / 64.0, err_base / 64.0);
         assert!(err_mip < 0.05 && err_mip < 0.6 * err_base, "pyramid {err_mip:.4} against base {err_base:.4}");
+    }
+
+    #[test]
+    fn degenerate_and_huge_footprints_stay_finite() {
+        let img = TextureImage::from_fn("t", 1024, 16, |x, _| [(x % 256) as u8, 0, 0, 255]);
+        let base = img.view();
+        let p = MipPyramid::new(&base);
+        assert_eq!(p.level(p.len()).map(|t| (t.width, t.height)), Some((1, 1)));
+        for (du, dv) in [
+            (Vec2::new(1e30, 0.0), Vec2::new(0.0, 1e30)),
+            (Vec2::new(f32::INFINITY, 0.0), Vec2::new(0.0, 1.0)),
+            (Vec2::new(f32::NAN, 0.0), Vec2::new(0.0, 1.0)),
+            (Vec2::new(50.0, 0.0), Vec2::new(0.0, 50.0)),
+            (Vec2::new(0.3, 0.0), Vec2::new(0.0, 0.001)),
+        ] {
+            let s = p.disk_average(&base, Vec2::new(0.25, 0.5), du, dv);
+            assert!(s.colour.is_finite() && s.alpha.is_finite(), "{du:?} {dv:?}: {s:?}");
+        }
     }
 
     #[test]

@@ -13,7 +13,8 @@
 //! (normals within 18°, points within 1.5 pixel footprints); samples on another surface
 //! (silhouettes) gather their own. Indirect light is smooth over most of an image, so by
 //! default ([`RenderParams::interpolation`]) only the receivers of every 4th pixel in x
-//! and y are gathered first; then, halving the spacing twice, a receiver between done
+//! and y are gathered first ([`RenderParams::interpolation_spacing`]); then, halving the
+//! spacing down to 1, a receiver between done
 //! neighbours on its own surface takes their mean when they agree within a tolerance
 //! (20 %), and is gathered otherwise (contact shadows, edges, small items). It is the
 //! screen-space form of irradiance
@@ -442,15 +443,16 @@ fn refinement_pass(c: u32, n: u32, spacing: u32) -> u32 {
 /// Fills `w.results` (indexed like `w.receivers`) with the indirect light of every
 /// receiver of the tile (`size` pixels): gathered, or interpolated.
 ///
-/// With interpolation, the first receivers of every [`INTERPOLATION_SPACING`]th pixel in
-/// x and y (and along the tile's last row and column) are gathered first, with every
+/// With interpolation, the first receivers of every `spacing`th pixel in x and y
+/// ([`RenderParams::interpolation_spacing`], 4 by default) and along the tile's last row
+/// and column are gathered first, with every
 /// second receiver of a pixel (silhouettes). Then, pass by pass, the pixels halfway
 /// between those done (two, or four on the diagonals, h pixels away) take their mean
 /// when all of them lie on the pixel's surface (normals within 18°, within 2h
 /// footprints, on its tangent plane) and their irradiance and ambient agree within the
 /// tolerance; the others (contact shadows, edges, small items) are gathered before the
-/// next pass. Where indirect light is smooth, which is most of an image, a sixteenth of
-/// the receivers carry it (Ward and Heckbert's irradiance caching in screen space,
+/// next pass. Where indirect light is smooth, which is most of an image, one receiver in
+/// spacing² carries it (Ward and Heckbert's irradiance caching in screen space,
 /// refined hierarchically as a quadtree of pixels).
 fn gather_receivers(
     scene: &SceneRefs<'_>,
@@ -684,4 +686,37 @@ pub fn true_microbuffer(scene: &SceneRefs<'_>, mb: &Microbuffer, params: &Render
             sum / (k * k) as f32
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::refinement_pass;
+
+    #[test]
+    fn refinement_passes_form_a_quadtree_whose_neighbours_come_first() {
+        // A 16-pixel tile at spacing 4: multiples of 4 and the last pixel first, then
+        // the odd multiples of 2, then the odd pixels.
+        let passes: Vec<u32> = (0..16).map(|c| refinement_pass(c, 16, 4)).collect();
+        assert_eq!(passes, [0, 2, 1, 2, 0, 2, 1, 2, 0, 2, 1, 2, 0, 2, 1, 0]);
+        // Spacing 2 is the plain every-other-pixel scheme; spacing 16 needs four passes.
+        assert_eq!((0..6).map(|c| refinement_pass(c, 6, 2)).collect::<Vec<_>>(), [0, 1, 0, 1, 0, 0]);
+        assert_eq!(refinement_pass(1, 16, 16), 4);
+        // Whatever the tile width and spacing, a coordinate's neighbours h away (clamped
+        // to the last pixel) belong to earlier passes, and none lies before 0.
+        for spacing in [2u32, 4, 8, 16] {
+            for n in 1..40u32 {
+                for c in 0..n {
+                    let pass = refinement_pass(c, n, spacing);
+                    if pass == 0 {
+                        continue;
+                    }
+                    let h = spacing >> pass;
+                    assert!(h >= 1 && c >= h, "c {c} n {n} spacing {spacing}");
+                    for nb in [c - h, (c + h).min(n - 1)] {
+                        assert!(refinement_pass(nb, n, spacing) < pass, "c {c} → {nb}, n {n}, spacing {spacing}");
+                    }
+                }
+            }
+        }
+    }
 }

@@ -484,8 +484,14 @@ pub fn surfelize(
     // 3. Surfels from the survivors. Textured reflectances are footprint means, taken
     //    from each texture's mip pyramid (built here, once per texture).
     progress.phase("surfels", kept.len() as u64);
-    let pyramids: Vec<crate::mipmap::MipPyramid> =
-        shading.textures.par_iter().map(crate::mipmap::MipPyramid::new).collect();
+    let colour_maps: std::collections::BTreeSet<u32> = materials.iter().filter_map(|m| m.diffuse_texture).collect();
+    let pyramids: Vec<crate::mipmap::MipPyramid> = (0..shading.textures.len())
+        .into_par_iter()
+        .map(|i| match colour_maps.contains(&(i as u32)) {
+            true => crate::mipmap::MipPyramid::new(&shading.textures[i]),
+            false => crate::mipmap::MipPyramid::default(),
+        })
+        .collect();
     let shading = &shading.with_pyramids(&pyramids);
     let normal = |s: usize| {
         let ti = sorted_triangles[s] as usize;

@@ -318,10 +318,10 @@ fn rgb_channels(name: &str, v: &[glam::Vec3]) -> Vec<(String, Vec<f32>)> {
         .collect()
 }
 
-/// The frame as EXR channels: `beauty.R` … plus bare `R, G, B` (the beauty) for viewers.
 /// Utility layers stored as half floats (the shading layers and depth stay 32-bit).
 const HALF_LAYERS: &[&str] = &["albedo", "normal", "ao"];
 
+/// The frame as EXR channels: `beauty.R` … plus bare `R, G, B` (the beauty) for viewers.
 fn layers(f: &Frame) -> ChannelImage {
     let mut channels = Vec::new();
     for (name, v) in [("", &f.beauty), ("beauty", &f.beauty), ("direct", &f.direct), ("indirect", &f.indirect)] {
