@@ -49,6 +49,20 @@ pub struct PolygonLight {
 /// Marks an unused [`PolygonLight::triangles`] entry.
 pub const NO_TRIANGLE: u32 = u32::MAX;
 
+impl PolygonLight {
+    /// A uniform point on the light from `u` ∈ [0, 1)²: a quad (a parallelogram) through
+    /// its own parameterisation, a triangle through the square-to-triangle map.
+    #[inline]
+    pub fn sample_uniform(&self, u: Vec2) -> Vec3 {
+        let v = &self.vertices;
+        if self.count == 4 {
+            v[0] + u.x * (v[1] - v[0]) + u.y * (v[3] - v[0])
+        } else {
+            crate::triangle::interpolate(&[v[0], v[1], v[2]], square_to_triangle(u))
+        }
+    }
+}
+
 /// Every light of a scene, grouped by how it is evaluated.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LightSet {
@@ -421,28 +435,27 @@ pub fn irradiance_in(
         let visibility = if counts.light == 0 {
             1.0
         } else {
-            scratch.areas.clear();
-            let mut area = 0.0;
-            for k in 1..clipped.len() - 1 {
-                let a = 0.5 * (clipped[k] - clipped[0]).cross(clipped[k + 1] - clipped[0]).length();
-                scratch.areas.push(a);
-                area += a;
-            }
             // A quad that the horizon does not cut (every quad light is a parallelogram)
             // is sampled through its own parameterisation, which keeps the sequence's
             // stratification; cutting the square into two fan triangles broke it, and
             // 16 shadow rays over the Cornell box's light gave more error than 8 + 8 over
-            // its two triangles.
-            let parallelogram =
-                (light.count == 4 && clipped[..] == poly[..]).then(|| (poly[0], poly[1] - poly[0], poly[3] - poly[0]));
+            // its two triangles. A clipped polygon is sampled by its fan, by area.
+            let whole_quad = light.count == 4 && clipped[..] == poly[..];
+            scratch.areas.clear();
+            let mut area = 0.0;
+            if !whole_quad {
+                for k in 1..clipped.len() - 1 {
+                    let a = 0.5 * (clipped[k] - clipped[0]).cross(clipped[k + 1] - clipped[0]).length();
+                    scratch.areas.push(a);
+                    area += a;
+                }
+            }
             let (shift, first) = run_of(sequence, this, counts.light, rng);
             let (mut seen, mut all) = (0.0f64, 0.0f64);
             for k in 0..counts.light {
                 let u = r2(first + u64::from(k), shift);
-                let q = match parallelogram {
-                    Some((corner, e1, e2)) => corner + u.x * e1 + u.y * e2,
-                    None => sample_polygon(clipped, &scratch.areas, area, u),
-                };
+                let q =
+                    if whole_quad { light.sample_uniform(u) } else { sample_polygon(clipped, &scratch.areas, area, u) };
                 let d = q - r.position;
                 let d2 = d.length_squared();
                 let w = f64::from((n.dot(d)).max(0.0) * light.normal.dot(d).abs() / (d2 * d2).max(f32::MIN_POSITIVE));

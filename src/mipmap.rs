@@ -11,7 +11,7 @@
 //! level, and every base texel under the disk counted (64 points over a footprint of
 //! thousands of texels read only 64 of them).
 
-use crate::texture::{Sample, Texel, Texture, TextureImage, srgb_to_linear};
+use crate::texture::{Sample, Texel, Texture, TextureImage, linear_to_srgb8, srgb_to_linear};
 use glam::Vec2;
 
 /// Lookups a footprint average takes at its pyramid level.
@@ -25,13 +25,6 @@ pub const LEVEL_FOOTPRINT_TEXELS: f32 = 16.0;
 #[derive(Clone, Debug, Default)]
 pub struct MipPyramid {
     levels: Vec<TextureImage>,
-}
-
-/// Linear → 8-bit sRGB code (IEC 61966-2-1), rounded to nearest.
-fn linear_to_srgb8(c: f32) -> u8 {
-    let c = c.clamp(0.0, 1.0);
-    let s = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 };
-    (s * 255.0 + 0.5) as u8
 }
 
 /// Level `src` halved: each texel the linear mean of a 2×2 block (wrapping at odd edges).

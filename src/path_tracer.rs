@@ -24,7 +24,7 @@ use crate::light::LightKind;
 use crate::material::{Material, MaterialKind};
 use crate::raycast::{RayCaster, offset_ray_origin};
 use crate::rng::Pcg32;
-use crate::sampling::{orthonormal_basis, square_to_cone, square_to_cosine_hemisphere, square_to_triangle, to_world};
+use crate::sampling::{orthonormal_basis, square_to_cone, square_to_cosine_hemisphere, to_world};
 use crate::texture::{Shading, Texture};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
@@ -209,7 +209,7 @@ impl Tracer<'_> {
         };
         match self.sampler.emitters[e] {
             Emitter::Polygon(light, area) => {
-                let q = sample_polygon_uniform(&light, u);
+                let q = light.sample_uniform(u);
                 let d = q - v.p;
                 let d2 = d.length_squared();
                 let wi = d / d2.sqrt();
@@ -397,15 +397,6 @@ fn add(out: &mut PixelSum, depth: u32, l: Rgb) {
         out.direct += l;
     } else {
         out.indirect += l;
-    }
-}
-
-fn sample_polygon_uniform(p: &PolygonLight, u: Vec2) -> Vec3 {
-    let v = &p.vertices;
-    if p.count == 4 {
-        v[0] + u.x * (v[1] - v[0]) + u.y * (v[3] - v[0])
-    } else {
-        crate::triangle::interpolate(&[v[0], v[1], v[2]], square_to_triangle(u))
     }
 }
 

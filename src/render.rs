@@ -510,66 +510,79 @@ fn gather_receivers(
         for i in 0..n {
             let r = w.receivers[i];
             let (x, y) = (r.pixel.x, r.pixel.y);
-            if w.first_of_pixel[(y * tw + x) as usize] != i as u32 || pass_of(x, y) != pass {
+            let (px, py) = (refinement_pass(x, tw, spacing), refinement_pass(y, th, spacing));
+            if w.first_of_pixel[(y * tw + x) as usize] != i as u32 || px.max(py) != pass {
                 continue;
             }
             // Along a coordinate of this pass, the neighbours h away; else the pixel's own.
-            let around = |c: u32, n: u32| {
-                if refinement_pass(c, n, spacing) == pass { [c - h, (c + h).min(n - 1)] } else { [c, c] }
-            };
-            let (xs, ys) = (around(x, tw), around(y, th));
-            let reach = 2.0 * h as f32 * w.footprints[i];
-            let off_plane = 0.25 * h as f32 * w.footprints[i];
-            let (mut sum, mut lo, mut hi, mut count) =
-                (Integral::default(), Integral::default(), Integral::default(), 0);
-            let mut agree = true;
-            'neighbours: for (k, &ny) in ys.iter().enumerate() {
-                for (l, &nx) in xs.iter().enumerate() {
-                    if (k == 1 && ys[0] == ys[1]) || (l == 1 && xs[0] == xs[1]) {
-                        continue;
-                    }
-                    let a = w.first_of_pixel[(ny * tw + nx) as usize];
-                    let same_surface = a != u32::MAX && {
-                        let g = &w.receivers[a as usize];
-                        on_same_surface(g, r.position, r.normal, reach)
-                            && r.normal.dot(g.position - r.position).abs() < off_plane
-                    };
-                    if !same_surface {
-                        agree = false;
-                        break 'neighbours;
-                    }
-                    let got = w.results[a as usize];
-                    if count == 0 {
-                        (lo, hi) = (got, got);
-                    } else {
-                        lo = Integral {
-                            irradiance: lo.irradiance.min(got.irradiance),
-                            ambient: lo.ambient.min(got.ambient),
-                        };
-                        hi = Integral {
-                            irradiance: hi.irradiance.max(got.irradiance),
-                            ambient: hi.ambient.max(got.ambient),
-                        };
-                    }
-                    sum.irradiance += got.irradiance;
-                    sum.ambient += got.ambient;
-                    count += 1;
+            let around = |c: u32, p: u32, n: u32| if p == pass { [c - h, (c + h).min(n - 1)] } else { [c, c] };
+            let footprint = w.footprints[i];
+            let reach = 2.0 * h as f32 * footprint;
+            let off_plane = 0.25 * h as f32 * footprint;
+            match neighbour_mean(w, i, around(x, px, tw), around(y, py, th), tw, reach, off_plane, tolerance) {
+                Some(mean) => {
+                    w.results[i] = mean;
+                    w.stats.interpolated += 1;
                 }
-            }
-            agree = agree
-                && count > 0
-                && ((hi.irradiance - lo.irradiance).max_element() <= tolerance * hi.irradiance.max_element())
-                && hi.ambient - lo.ambient <= tolerance;
-            if agree {
-                let inv = 1.0 / count as f32;
-                w.results[i] = Integral { irradiance: sum.irradiance * inv, ambient: sum.ambient * inv };
-                w.stats.interpolated += 1;
-            } else {
-                w.to_gather.push(i as u32);
+                None => w.to_gather.push(i as u32),
             }
         }
         gather_subset(scene, tree, params, w);
     }
+}
+
+/// The mean of the results at the first receivers of the pixels `xs × ys` of a tile
+/// `tw` pixels wide (a repeated coordinate counts once), when every one of them lies
+/// on receiver `i`'s surface (within `reach`, and within `off_plane` of its tangent
+/// plane) and their irradiance (relatively) and ambient (absolutely) agree within
+/// `tolerance`; `None` otherwise.
+#[allow(clippy::too_many_arguments)]
+fn neighbour_mean(
+    w: &Worker,
+    i: usize,
+    xs: [u32; 2],
+    ys: [u32; 2],
+    tw: u32,
+    reach: f32,
+    off_plane: f32,
+    tolerance: f32,
+) -> Option<Integral> {
+    let r = &w.receivers[i];
+    let (mut sum, mut lo, mut hi, mut count) = (Integral::default(), Integral::default(), Integral::default(), 0);
+    for (k, &ny) in ys.iter().enumerate() {
+        for (l, &nx) in xs.iter().enumerate() {
+            if (k == 1 && ys[0] == ys[1]) || (l == 1 && xs[0] == xs[1]) {
+                continue;
+            }
+            let a = w.first_of_pixel[(ny * tw + nx) as usize];
+            if a == u32::MAX {
+                return None;
+            }
+            let g = &w.receivers[a as usize];
+            if !(on_same_surface(g, r.position, r.normal, reach)
+                && r.normal.dot(g.position - r.position).abs() < off_plane)
+            {
+                return None;
+            }
+            let got = w.results[a as usize];
+            if count == 0 {
+                (lo, hi) = (got, got);
+            } else {
+                lo = Integral { irradiance: lo.irradiance.min(got.irradiance), ambient: lo.ambient.min(got.ambient) };
+                hi = Integral { irradiance: hi.irradiance.max(got.irradiance), ambient: hi.ambient.max(got.ambient) };
+            }
+            sum.irradiance += got.irradiance;
+            sum.ambient += got.ambient;
+            count += 1;
+        }
+    }
+    let agree = count > 0
+        && ((hi.irradiance - lo.irradiance).max_element() <= tolerance * hi.irradiance.max_element())
+        && hi.ambient - lo.ambient <= tolerance;
+    agree.then(|| {
+        let inv = 1.0 / count as f32;
+        Integral { irradiance: sum.irradiance * inv, ambient: sum.ambient * inv }
+    })
 }
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each

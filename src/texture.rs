@@ -64,6 +64,13 @@ pub fn srgb_to_linear(code: u8) -> f32 {
     SRGB_TO_LINEAR[code as usize]
 }
 
+/// Linear [0, 1] (clamped) → 8-bit sRGB code (IEC 61966-2-1), rounded to nearest.
+pub fn linear_to_srgb8(linear: f32) -> u8 {
+    let c = linear.clamp(0.0, 1.0);
+    let s = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 };
+    (s * 255.0 + 0.5) as u8
+}
+
 /// The footprint's sample points on the unit disk: R2 points, mapped by the concentric map.
 static FOOTPRINT_DISK: LazyLock<[Vec2; MAX_FOOTPRINT_SAMPLES]> =
     LazyLock::new(|| std::array::from_fn(|j| crate::sampling::square_to_disk(r2(j as u64, Vec2::splat(0.5)))));
@@ -83,19 +90,7 @@ fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
         // it is integral, and below 2^24 truncation is exact.
         let t = x as i64;
         let i = if t as f32 > x { t - 1 } else { t };
-        // Coordinates within a few repeats of the texture need no division (a 64-bit
-        // one costs as much as the rest of a lookup).
-        let n64 = i64::from(n);
-        let wrapped = if (0..n64).contains(&i) {
-            i
-        } else if (-n64..0).contains(&i) {
-            i + n64
-        } else if (0..i64::from(u32::MAX)).contains(&i) {
-            i64::from(i as u32 % n)
-        } else {
-            i.rem_euclid(n64)
-        };
-        (wrapped as u32, x - i as f32)
+        (i.rem_euclid(i64::from(n)) as u32, x - i as f32)
     } else {
         // Integral already; only the wrap remains.
         ((x.rem_euclid(n as f32) as u32).min(n - 1), 0.0)

@@ -6,9 +6,7 @@ use std::io::{self, Write};
 
 /// Linear [0,1] → 8-bit sRGB.
 pub fn srgb8(linear: f32) -> u8 {
-    let c = linear.clamp(0.0, 1.0);
-    let s = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 };
-    (s * 255.0 + 0.5) as u8
+    pbgi::texture::linear_to_srgb8(linear)
 }
 
 /// Writes the points; `colour` is linear RGB (clamped to [0, 1]).
