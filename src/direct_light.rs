@@ -183,6 +183,8 @@ fn parallelogram_partners(tris: Triangles<'_>, emissive: &[(usize, Vec3)]) -> Ve
             let &j = open.get(&(bits(b), bits(a)))?;
             let (u, un) = emissive[j];
             let w = tris.positions[u];
+            // Triangle j, which comes first, opened this edge as its edge (b, a).
+            let edge = (0..3).find(|&f| w[f] == b && w[(f + 1) % 3] == a)?;
             let edge_len = (b - a).length();
             let fits = pairing[j] == Pairing::Alone
                 && tris.material[u] == tris.material[t]
@@ -196,14 +198,11 @@ fn parallelogram_partners(tris: Triangles<'_>, emissive: &[(usize, Vec3)]) -> Ve
                         && ((q + far) - (a + b)).length()
                             <= 1e-5 * edge_len + 8.0 * f32::EPSILON * (a.abs() + b.abs()).max_element()
                 });
-            fits.then_some((j, e))
+            fits.then_some((j, edge, far))
         });
         match found {
-            Some((j, e)) => {
-                // Triangle j comes first; its edge is (b, a) of this one's edge e.
-                let (a, b, far) = (v[e], v[(e + 1) % 3], v[(e + 2) % 3]);
+            Some((j, edge, far)) => {
                 let w = tris.positions[emissive[j].0];
-                let edge = (0..3).find(|&f| w[f] == b && w[(f + 1) % 3] == a).unwrap_or(0);
                 pairing[j] = Pairing::First { other: t, edge, opposite: far };
                 pairing[k] = Pairing::Second;
                 for f in 0..3 {

@@ -58,10 +58,9 @@ pub struct RenderParams {
     /// within it absolutely) take their mean instead of gathering
     /// ([`gather_receivers`]); `None` gathers every receiver.
     pub interpolation: Option<f32>,
-    /// Pixel spacing of the receivers interpolation gathers first (a power of two, at
-    /// least 2; [`INTERPOLATION_SPACING`] by default): the others are refined in
-    /// log2(spacing) passes.
-    pub interpolation_spacing: u32,
+    /// Pixel spacing of the receivers interpolation gathers first (4 by default): the
+    /// others are refined in log2(spacing) passes.
+    pub interpolation_spacing: InterpolationSpacing,
     pub seed: u64,
 }
 
@@ -74,7 +73,7 @@ impl Default for RenderParams {
             gather: GatherParams::default(),
             factorized: Some(FactorParams::default()),
             interpolation: Some(DEFAULT_INTERPOLATION_TOLERANCE),
-            interpolation_spacing: INTERPOLATION_SPACING,
+            interpolation_spacing: InterpolationSpacing::DEFAULT,
             seed: 1,
         }
     }
@@ -418,9 +417,29 @@ fn on_same_surface(g: &ReceiverPoint, position: Vec3, normal: Vec3, reach: f32) 
 /// Largest factorized cluster in interpolated gathering's passes ([`gather_receivers`]).
 pub const INTERPOLATED_MAX_RECEIVERS: usize = 8;
 
-/// Default pixel spacing of the receivers interpolation gathers first: every 4th pixel
-/// in x and y, refined in two passes (spacing 2, then 1).
-pub const INTERPOLATION_SPACING: u32 = 4;
+/// Pixel spacing of the receivers interpolated gathering does first: 2, 4, 8 or 16
+/// (at most a tile's width), so that every refinement pass halves it. Checked when
+/// made, so that a render never meets a spacing it cannot refine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InterpolationSpacing(u32);
+
+/// A pixel spacing that is not one of 2, 4, 8, 16.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("interpolation spacing {0} is not one of 2, 4, 8, 16 (pixels)")]
+pub struct InvalidSpacing(pub u32);
+
+impl InterpolationSpacing {
+    /// Every 4th pixel in x and y, refined in two passes (spacing 2, then 1).
+    pub const DEFAULT: InterpolationSpacing = InterpolationSpacing(4);
+
+    pub fn new(pixels: u32) -> Result<Self, InvalidSpacing> {
+        if matches!(pixels, 2 | 4 | 8 | 16) { Ok(InterpolationSpacing(pixels)) } else { Err(InvalidSpacing(pixels)) }
+    }
+
+    pub fn pixels(self) -> u32 {
+        self.0
+    }
+}
 
 /// The refinement pass in which coordinate `c` of a tile `n` pixels long gets its value:
 /// 0 for multiples of `spacing` and the tile's last pixel (gathered first), else the
@@ -489,11 +508,7 @@ fn gather_receivers(
             w.first_of_pixel[p] = i as u32;
         }
     }
-    // A power of two of at least 2 (a bad value falls back to the default).
-    let spacing = match params.interpolation_spacing {
-        s if s >= 2 && s.is_power_of_two() => s,
-        _ => INTERPOLATION_SPACING,
-    };
+    let spacing = params.interpolation_spacing.pixels();
     let pass_of = |x: u32, y: u32| refinement_pass(x, tw, spacing).max(refinement_pass(y, th, spacing));
     for (i, r) in w.receivers.iter().enumerate() {
         let first = w.first_of_pixel[(r.pixel.y * tw + r.pixel.x) as usize] == i as u32;
@@ -703,7 +718,18 @@ pub fn true_microbuffer(scene: &SceneRefs<'_>, mb: &Microbuffer, params: &Render
 
 #[cfg(test)]
 mod tests {
-    use super::refinement_pass;
+    use super::{InterpolationSpacing, InvalidSpacing, refinement_pass};
+
+    #[test]
+    fn an_interpolation_spacing_is_a_power_of_two_from_2_to_16() {
+        for n in [2, 4, 8, 16] {
+            assert_eq!(InterpolationSpacing::new(n).map(InterpolationSpacing::pixels), Ok(n));
+        }
+        for n in [0, 1, 3, 6, 32, u32::MAX] {
+            assert_eq!(InterpolationSpacing::new(n), Err(InvalidSpacing(n)));
+        }
+        assert_eq!(InterpolationSpacing::DEFAULT.pixels(), 4);
+    }
 
     #[test]
     fn refinement_passes_form_a_quadtree_whose_neighbours_come_first() {

@@ -88,6 +88,17 @@ fn unknown_command_line_parameter() {
     assert!(r.stderr.contains("--surfel-size"), "{}", r.stderr);
 }
 
+#[test]
+fn an_interpolation_spacing_that_is_not_a_power_of_two_is_refused() {
+    // Refused while parsing the arguments, before any archive is opened.
+    let d = quad_scene("");
+    for bad in ["3", "32", "x"] {
+        let r = run("gather", &[".", "--shots", "shots.toml", "--interpolation-spacing", bad], d.path());
+        assert_ne!(r.status, 0);
+        assert!(r.stderr.contains("is not one of 2, 4, 8, 16"), "{bad}: {}", r.stderr);
+    }
+}
+
 /// A real surfels archive, small enough to corrupt exhaustively.
 fn small_archive() -> (tempfile::TempDir, Vec<u8>) {
     let d = quad_scene("");

@@ -144,7 +144,7 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
     // Every pixel is either gathered (equal to gathering all) or interpolated from the
     // cell of the spacing grid it lies in: within the range of the gathered values over
     // that cell, corners and edges included (tiles are 16 pixels; the spacing is 4).
-    let spacing = pbgi::render::INTERPOLATION_SPACING as usize;
+    let spacing = pbgi::render::InterpolationSpacing::DEFAULT.pixels() as usize;
     let value = |img: &[f32], x: usize, y: usize| img[y * 96 + x];
     let cell = |c: usize| {
         let start = c - c % spacing;

@@ -6,7 +6,7 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use pbgi::camera::{Camera, Filter};
 use pbgi::direct_light::LightSet;
-use pbgi::render::{self, Frame, RenderParams, SceneRefs};
+use pbgi::render::{self, Frame, InterpolationSpacing, RenderParams, SceneRefs};
 use pbgi_formats::image_io::{self, ChannelImage};
 use pbgi_formats::scene_archive::SceneArchive;
 use pbgi_formats::shots::{PixelFilter, ShotDesc, ShotsDesc};
@@ -63,13 +63,11 @@ struct Args {
     no_interpolation: bool,
     /// Pixel spacing of the receivers interpolation gathers first, refined by halves
     /// (2, 4, 8 or 16). Larger is faster where light is smooth.
-    #[arg(long, value_name = "N", default_value_t = pbgi::render::INTERPOLATION_SPACING, value_parser = |s: &str| -> Result<u32, String> {
-        match s.parse::<u32>() {
-            Ok(n) if [2, 4, 8, 16].contains(&n) => Ok(n),
-            _ => Err(format!("`{s}` is not one of 2, 4, 8, 16")),
-        }
+    #[arg(long, value_name = "N", default_value = "4", value_parser = |s: &str| -> Result<InterpolationSpacing, String> {
+        let n = s.parse::<u32>().map_err(|_| format!("`{s}` is not one of 2, 4, 8, 16"))?;
+        InterpolationSpacing::new(n).map_err(|e| e.to_string())
     })]
-    interpolation_spacing: u32,
+    interpolation_spacing: InterpolationSpacing,
     /// Samples per pixel (overrides the shot's spp).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]
     spp: Option<u32>,
@@ -206,7 +204,7 @@ fn body(args: Args) -> anyhow::Result<()> {
                 "seed": params.seed,
                 "indirect": tree.is_some(),
                 "interpolation": params.interpolation,
-                "interpolation_spacing": params.interpolation_spacing,
+                "interpolation_spacing": params.interpolation_spacing.pixels(),
             },
             "seconds": { "load": load_s, "render": render_s, "write": write_s,
                          "gather_thread": stats.gather_thread_s, "shade_thread": stats.shade_thread_s },
