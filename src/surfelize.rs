@@ -45,6 +45,13 @@ use rayon::prelude::*;
 /// Upper limit on the surfel count (indices are `u32` downstream, candidates 4× that).
 pub const MAX_SURFELS: u64 = 500_000_000;
 
+/// Most candidates per surfel (as scene.toml's `candidate_ratio` allows).
+pub const MAX_CANDIDATE_RATIO: f32 = 64.0;
+
+/// Most candidates in all, checked before any is allocated: 40 bytes each in flight,
+/// so that a count or ratio nobody meant is an error, not an allocation that aborts.
+pub const MAX_CANDIDATES: u64 = 2_000_000_000;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SurfelDensity {
     /// Disk radius r: N = round(A / πr²).
@@ -158,8 +165,12 @@ pub enum SurfelizeError {
     TooMany { requested: u64 },
     #[error("the surfel count must be at least 1")]
     ZeroCount,
-    #[error("candidate ratio {0} must be at least 1")]
+    #[error("candidate ratio {0} is outside 1 to {MAX_CANDIDATE_RATIO}")]
     BadCandidateRatio(f32),
+    #[error(
+        "{surfels} surfels at {ratio} candidates each is {requested} candidates; the limit is {MAX_CANDIDATES} (use a smaller candidate ratio, a larger radius or a smaller count)"
+    )]
+    TooManyCandidates { surfels: u64, ratio: f32, requested: u64 },
     #[error("triangle {triangle} names material {material}, but there are only {count}")]
     BadMaterial { triangle: usize, material: u32, count: usize },
 }
@@ -256,7 +267,7 @@ pub fn surfelize(
     if let Some((t, &m)) = tris.material.iter().enumerate().find(|&(_, &m)| m as usize >= materials.len()) {
         return Err(SurfelizeError::BadMaterial { triangle: t, material: m, count: materials.len() });
     }
-    if !(params.candidate_ratio >= 1.0) {
+    if !(1.0..=MAX_CANDIDATE_RATIO).contains(&params.candidate_ratio) {
         return Err(SurfelizeError::BadCandidateRatio(params.candidate_ratio));
     }
     progress.phase("areas", tris.len() as u64);
@@ -275,6 +286,13 @@ pub fn surfelize(
     let surface_area = total_area - coincident_area;
     let mut target = surfel_count(params.density, surface_area)?;
     let candidates_wanted = ((target as f64) * f64::from(params.candidate_ratio)).ceil() as u64;
+    if candidates_wanted > MAX_CANDIDATES {
+        return Err(SurfelizeError::TooManyCandidates {
+            surfels: target,
+            ratio: params.candidate_ratio,
+            requested: candidates_wanted,
+        });
+    }
 
     // 1. Candidates: counts by systematic sampling of the running area sum.
     let lambda = candidates_wanted as f64 / total_area;
@@ -747,6 +765,27 @@ mod tests {
         assert!(matches!(run(SurfelDensity::Radius(f32::NAN)), Err(SurfelizeError::BadRadius { .. })));
         assert!(matches!(run(SurfelDensity::Radius(10.0)), Err(SurfelizeError::RadiusTooLarge { .. })));
         assert!(matches!(run(SurfelDensity::Radius(1e-7)), Err(SurfelizeError::TooMany { .. })));
+        let with_ratio = |density, candidate_ratio| {
+            surfelize(
+                mesh.view(),
+                None,
+                &Shading::new(&m, &[]),
+                &SurfelizeParams { density, candidate_ratio, ..Default::default() },
+                &Silent,
+            )
+            .map(|_| ())
+        };
+        for k in [0.5, f32::NAN, 65.0, 1e9] {
+            assert!(
+                matches!(with_ratio(SurfelDensity::Count(10), k), Err(SurfelizeError::BadCandidateRatio(_))),
+                "{k}"
+            );
+        }
+        // Refused before allocating: 400 M surfels at 64 candidates each is 25.6 G.
+        assert!(matches!(
+            with_ratio(SurfelDensity::Count(400_000_000), 64.0),
+            Err(SurfelizeError::TooManyCandidates { requested: 25_600_000_000, .. })
+        ));
         let empty = TriangleMesh::default();
         assert_eq!(
             surfelize(empty.view(), None, &Shading::new(&m, &[]), &SurfelizeParams::default(), &Silent).map(|_| ()),

@@ -89,6 +89,33 @@ fn unknown_command_line_parameter() {
 }
 
 #[test]
+fn a_candidate_ratio_out_of_range_is_refused_before_allocating() {
+    // 1e9 candidates per surfel used to abort on a 1.2 PB allocation.
+    let d = quad_scene("");
+    for bad in ["1e9", "0.5", "nan"] {
+        let r = run("surfelize", &["scene.toml", "--candidate-ratio", bad, "-o", "out"], d.path());
+        assert_eq!(r.status, 1, "{bad}: {}", r.stderr);
+        assert!(r.stderr.contains("scene.toml") && r.stderr.contains("candidate ratio"), "{bad}: {}", r.stderr);
+        assert!(!d.path().join("out/surfels.pbgi").exists() && !d.path().join("out/scene.pbgi").exists());
+    }
+}
+
+#[test]
+fn a_non_finite_number_on_the_command_line_is_refused_by_name() {
+    // Each used to be accepted: a NaN exposure, a NaN time budget, a NaN error limit.
+    let d = quad_scene("");
+    for (stage, args, flag) in [
+        ("gather", vec![".", "--shots", "shots.toml", "--exposure", "nan"], "--exposure"),
+        ("pbgi-reference", vec![".", "--shots", "shots.toml", "--seconds", "nan"], "--seconds"),
+        ("pbgi-compare", vec!["a.exr", "b.exr", "--max-error", "inf"], "--max-error"),
+    ] {
+        let r = run(stage, &args, d.path());
+        assert_eq!(r.status, 2, "{stage}: {}", r.stderr);
+        assert!(r.stderr.contains(flag) && r.stderr.contains("is outside"), "{stage}: {}", r.stderr);
+    }
+}
+
+#[test]
 fn an_interpolation_spacing_that_is_not_a_power_of_two_is_refused() {
     // Refused while parsing the arguments, before any archive is opened.
     let d = quad_scene("");

@@ -143,6 +143,12 @@ pub fn f32_in(s: &str, lo: f32, hi: f32) -> Result<f32, String> {
     if v.is_finite() && (lo..=hi).contains(&v) { Ok(v) } else { Err(format!("{v} is outside [{lo}, {hi}]")) }
 }
 
+/// [`f32_in`] for an `f64` argument (times, error limits).
+pub fn f64_in(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() && (lo..=hi).contains(&v) { Ok(v) } else { Err(format!("{v} is outside [{lo}, {hi}]")) }
+}
+
 /// Parses a `--size W,H` image size (1 to 16384 pixels each way).
 pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
     let p = || -> Option<(u32, u32)> {

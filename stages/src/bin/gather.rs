@@ -91,8 +91,8 @@ struct Args {
     /// Compare the beauty layer with this EXR and record the error beside the run time.
     #[arg(long, value_name = "REF.exr")]
     reference: Option<PathBuf>,
-    /// Exposure of the PNG preview.
-    #[arg(long, default_value_t = 1.0)]
+    /// Exposure of the PNG preview (a factor on radiance, 1e-6 to 1e6).
+    #[arg(long, default_value_t = 1.0, value_parser = |s: &str| cli::f32_in(s, 1e-6, 1e6))]
     exposure: f32,
     #[command(flatten)]
     read: ReadArgs,

@@ -33,7 +33,7 @@ struct Args {
     #[arg(long, value_name = "NAME")]
     heatmap_layer: Option<String>,
     /// Exit 1 if any compared layer's mean relative error exceeds this (e.g. 0.02).
-    #[arg(long, value_name = "X")]
+    #[arg(long, value_name = "X", value_parser = |s: &str| pbgi_stages::cli::f64_in(s, 0.0, 1e6))]
     max_error: Option<f64>,
 }
 

@@ -34,7 +34,7 @@ struct Args {
     #[arg(long)]
     spp: Option<u32>,
     /// Render passes until this many seconds have gone by (per shot).
-    #[arg(long)]
+    #[arg(long, value_parser = |s: &str| cli::f64_in(s, 1e-3, 1e7))]
     seconds: Option<f64>,
     /// Samples per pixel per pass.
     #[arg(long, default_value_t = 8)]
