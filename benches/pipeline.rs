@@ -234,6 +234,13 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             pbgi::metrics::flicker(&f_default, &reference),
             pbgi::metrics::flicker(&reference2, &reference)
         );
+        // What sharing adds, free of the reference's noise: the flicker of each mode
+        // with the per-receiver frames as the reference (0 if sharing changed nothing).
+        println!(
+            "    against the per-receiver frames instead (what sharing adds, no reference noise): factorized {:.4}, default {:.4}",
+            pbgi::metrics::flicker(&f_shared, &f_alone),
+            pbgi::metrics::flicker(&f_default, &f_alone)
+        );
         println!("    factorized at other parallax tolerances: {}", by_parallax.join(", "));
         println!("    factorized and interpolated at other interpolation tolerances: {}", by_tolerance.join(", "));
     })
