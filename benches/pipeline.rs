@@ -234,10 +234,11 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             pbgi::metrics::flicker(&f_default, &reference),
             pbgi::metrics::flicker(&reference2, &reference)
         );
-        // What sharing adds, free of the reference's noise: the flicker of each mode
-        // with the per-receiver frames as the reference (0 if sharing changed nothing).
+        // What sharing (and, for the default, interpolation) adds, free of the
+        // reference's noise: the flicker of each mode with the per-receiver frames as
+        // the reference (0 if neither changed anything).
         println!(
-            "    against the per-receiver frames instead (what sharing adds, no reference noise): factorized {:.4}, default {:.4}",
+            "    against the per-receiver frames instead (no reference noise): factorized {:.4} (what sharing adds), default {:.4} (sharing and interpolation)",
             pbgi::metrics::flicker(&f_shared, &f_alone),
             pbgi::metrics::flicker(&f_default, &f_alone)
         );

@@ -671,6 +671,12 @@ mod tests {
         let far = Vec3::new(1000.0, 0.0, -2000.0);
         let set = set_of(&[([a + far, b + far, c + far], 0), ([a + far, c + far, d + far], 0)]);
         assert_eq!(set.polygons.len(), 1);
+        // A triangle whose first shared edge is another material's pairs along a later
+        // edge with the triangle that fits.
+        let beyond = Vec3::new(0.5, 1.0, -1.0);
+        let set = set_of(&[([b, a, beyond], 1), ([a, c, d], 0), ([a, b, c], 0)]);
+        assert_eq!(set.polygons.iter().map(|p| p.count).collect::<Vec<_>>(), [3, 4]);
+        assert_eq!(set.polygons[1].triangles, [1, 2]);
         // Three triangles: the first two pair, the third stays alone.
         let e = Vec3::new(2.0, 1.0, 1.0);
         let set = set_of(&[([a, b, c], 0), ([a, c, d], 0), ([c, b, e], 0)]);

@@ -417,9 +417,9 @@ fn on_same_surface(g: &ReceiverPoint, position: Vec3, normal: Vec3, reach: f32) 
 /// Largest factorized cluster in interpolated gathering's passes ([`gather_receivers`]).
 pub const INTERPOLATED_MAX_RECEIVERS: usize = 8;
 
-/// Pixel spacing of the receivers interpolated gathering does first: 2, 4, 8 or 16
-/// (at most a tile's width), so that every refinement pass halves it. Checked when
-/// made, so that a render never meets a spacing it cannot refine.
+/// Pixel spacing of the receivers interpolated gathering does first: a power of two
+/// from 2 to a tile's width (2, 4, 8 or 16), so that every refinement pass halves it.
+/// Checked when made, so that a render never meets a spacing it cannot refine.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct InterpolationSpacing(u32);
 
@@ -433,11 +433,31 @@ impl InterpolationSpacing {
     pub const DEFAULT: InterpolationSpacing = InterpolationSpacing(4);
 
     pub fn new(pixels: u32) -> Result<Self, InvalidSpacing> {
-        if matches!(pixels, 2 | 4 | 8 | 16) { Ok(InterpolationSpacing(pixels)) } else { Err(InvalidSpacing(pixels)) }
+        if pixels.is_power_of_two() && (2..=TILE).contains(&pixels) {
+            Ok(InterpolationSpacing(pixels))
+        } else {
+            Err(InvalidSpacing(pixels))
+        }
     }
 
     pub fn pixels(self) -> u32 {
         self.0
+    }
+}
+
+impl std::fmt::Display for InterpolationSpacing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+/// Parses a spacing in pixels (command lines).
+impl std::str::FromStr for InterpolationSpacing {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let n = s.trim().parse::<u32>().map_err(|_| format!("`{s}` is not one of 2, 4, 8, 16 (pixels)"))?;
+        InterpolationSpacing::new(n).map_err(|e| e.to_string())
     }
 }
 
@@ -729,6 +749,9 @@ mod tests {
             assert_eq!(InterpolationSpacing::new(n), Err(InvalidSpacing(n)));
         }
         assert_eq!(InterpolationSpacing::DEFAULT.pixels(), 4);
+        assert_eq!("8".parse::<InterpolationSpacing>().map(InterpolationSpacing::pixels), Ok(8));
+        assert!("x".parse::<InterpolationSpacing>().is_err() && "6".parse::<InterpolationSpacing>().is_err());
+        assert_eq!(InterpolationSpacing::DEFAULT.to_string().parse(), Ok(InterpolationSpacing::DEFAULT));
     }
 
     #[test]

@@ -42,15 +42,17 @@ use crate::triangle;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
-/// Upper limit on the surfel count (indices are `u32` downstream, candidates 4× that).
+/// Upper limit on the surfel count (indices are `u32` downstream).
 pub const MAX_SURFELS: u64 = 500_000_000;
 
-/// Most candidates per surfel (as scene.toml's `candidate_ratio` allows).
+/// Most candidates per surfel (the range scene.toml's `candidate_ratio` and
+/// surfelize's `--candidate-ratio` accept).
 pub const MAX_CANDIDATE_RATIO: f32 = 64.0;
 
-/// Most candidates in all, checked before any is allocated: 40 bytes each in flight,
-/// so that a count or ratio nobody meant is an error, not an allocation that aborts.
-pub const MAX_CANDIDATES: u64 = 2_000_000_000;
+/// Most candidates in all: their indices are `u32`. Checked before any is allocated,
+/// so that a count and ratio past it fail at once with a message. (It is not a memory
+/// guarantee: at about 40 bytes each in flight, 2 G candidates need 80 GB.)
+pub const MAX_CANDIDATES: u64 = 4 * MAX_SURFELS;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SurfelDensity {
@@ -775,7 +777,10 @@ mod tests {
             )
             .map(|_| ())
         };
-        for k in [0.5, f32::NAN, 65.0, 1e9] {
+        for k in [1.0, MAX_CANDIDATE_RATIO] {
+            assert_eq!(with_ratio(SurfelDensity::Count(10), k), Ok(()), "{k} is in range");
+        }
+        for k in [0.5, f32::NAN, 64.01, 1e9] {
             assert!(
                 matches!(with_ratio(SurfelDensity::Count(10), k), Err(SurfelizeError::BadCandidateRatio(_))),
                 "{k}"

@@ -90,14 +90,17 @@ fn unknown_command_line_parameter() {
 
 #[test]
 fn a_candidate_ratio_out_of_range_is_refused_before_allocating() {
-    // 1e9 candidates per surfel used to abort on a 1.2 PB allocation.
+    // 1e9 candidates per surfel used to abort on a 1.2 PB allocation. The flag is
+    // refused while parsing the arguments; scene.toml's key by its own range check.
     let d = quad_scene("");
-    for bad in ["1e9", "0.5", "nan"] {
+    for bad in ["1e9", "0.5", "64.5", "nan"] {
         let r = run("surfelize", &["scene.toml", "--candidate-ratio", bad, "-o", "out"], d.path());
-        assert_eq!(r.status, 1, "{bad}: {}", r.stderr);
-        assert!(r.stderr.contains("scene.toml") && r.stderr.contains("candidate ratio"), "{bad}: {}", r.stderr);
-        assert!(!d.path().join("out/surfels.pbgi").exists() && !d.path().join("out/scene.pbgi").exists());
+        assert_clean_failure(&r, "--candidate-ratio", "is outside [1, 64]");
+        assert_eq!(r.status, 2, "{bad}");
+        assert!(files_under(&d.path().join("out")).is_empty(), "{bad}: output left behind");
     }
+    let d = quad_scene("candidate_ratio = 1e9\n");
+    surfelize_fails(d.path(), "scene.toml", "candidate_ratio");
 }
 
 #[test]
@@ -121,7 +124,7 @@ fn an_interpolation_spacing_that_is_not_a_power_of_two_is_refused() {
     let d = quad_scene("");
     for bad in ["3", "32", "x"] {
         let r = run("gather", &[".", "--shots", "shots.toml", "--interpolation-spacing", bad], d.path());
-        assert_ne!(r.status, 0);
+        assert_eq!(r.status, 2, "{bad}: {}", r.stderr);
         assert!(r.stderr.contains("is not one of 2, 4, 8, 16"), "{bad}: {}", r.stderr);
     }
 }

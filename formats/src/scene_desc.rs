@@ -384,7 +384,7 @@ fn bake(t: &TableReader<'_, '_>) -> Result<(SurfelizeParams, BakeParams), DescEr
         p.seed = seed;
         b.seed = seed;
     }
-    if let Some(k) = t.f32_in("candidate_ratio", 1.0, 64.0)? {
+    if let Some(k) = t.f32_in("candidate_ratio", 1.0, f64::from(pbgi::surfelize::MAX_CANDIDATE_RATIO))? {
         p.candidate_ratio = k;
     }
     if let Some(n) = t.u64_in("light_samples", 0, 1 << 16)? {

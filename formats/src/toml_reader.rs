@@ -25,7 +25,10 @@ pub struct DescError {
 
 impl fmt::Display for DescError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.key.is_empty() {
+        if self.line == 0 && self.key.is_empty() {
+            // About the whole file (it could not be read): no line to name.
+            write!(f, "{}: {}", self.file.display(), self.message)
+        } else if self.key.is_empty() {
             write!(f, "{}:{}: {}", self.file.display(), self.line, self.message)
         } else {
             write!(f, "{}:{}: `{}`: {}", self.file.display(), self.line, self.key, self.message)

@@ -139,14 +139,22 @@ pub fn bytes(n: u64) -> String {
 /// Parses a finite number within `[lo, hi]` (for clap's `value_parser`), naming the range
 /// when it is not.
 pub fn f32_in(s: &str, lo: f32, hi: f32) -> Result<f32, String> {
-    let v: f32 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
-    if v.is_finite() && (lo..=hi).contains(&v) { Ok(v) } else { Err(format!("{v} is outside [{lo}, {hi}]")) }
+    number_in(s, lo, hi)
 }
 
 /// [`f32_in`] for an `f64` argument (times, error limits).
 pub fn f64_in(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
-    if v.is_finite() && (lo..=hi).contains(&v) { Ok(v) } else { Err(format!("{v} is outside [{lo}, {hi}]")) }
+    number_in(s, lo, hi)
+}
+
+/// A number parsed from `s` within `[lo, hi]`; NaN is in no range, and infinities are
+/// outside any finite one.
+fn number_in<T>(s: &str, lo: T, hi: T) -> Result<T, String>
+where
+    T: std::str::FromStr + PartialOrd + std::fmt::Display + Copy,
+{
+    let v: T = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if (lo..=hi).contains(&v) { Ok(v) } else { Err(format!("{v} is outside [{lo}, {hi}]")) }
 }
 
 /// Parses a `--size W,H` image size (1 to 16384 pixels each way).

@@ -63,10 +63,7 @@ struct Args {
     no_interpolation: bool,
     /// Pixel spacing of the receivers interpolation gathers first, refined by halves
     /// (2, 4, 8 or 16). Larger is faster where light is smooth.
-    #[arg(long, value_name = "N", default_value = "4", value_parser = |s: &str| -> Result<InterpolationSpacing, String> {
-        let n = s.parse::<u32>().map_err(|_| format!("`{s}` is not one of 2, 4, 8, 16"))?;
-        InterpolationSpacing::new(n).map_err(|e| e.to_string())
-    })]
+    #[arg(long, value_name = "N", default_value_t = InterpolationSpacing::DEFAULT)]
     interpolation_spacing: InterpolationSpacing,
     /// Samples per pixel (overrides the shot's spp).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]

@@ -34,8 +34,9 @@ struct Args {
     /// Random seed (overrides [bake] seed).
     #[arg(long)]
     seed: Option<u64>,
-    /// Candidates per surfel for sample elimination (overrides [bake] candidate_ratio).
-    #[arg(long, value_name = "K")]
+    /// Candidates per surfel for sample elimination, 1 to 64 (overrides [bake]
+    /// candidate_ratio).
+    #[arg(long, value_name = "K", value_parser = |s: &str| cli::f32_in(s, 1.0, pbgi::surfelize::MAX_CANDIDATE_RATIO))]
     candidate_ratio: Option<f32>,
     /// Ignore the MTL textures (map_Kd, map_d): shade with Kd alone.
     #[arg(long)]
