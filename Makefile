@@ -51,8 +51,14 @@ ALL_SHOTS := $(shell sed -n 's/^[[:space:]]*name[[:space:]]*=[[:space:]]*"\([^"]
 SHOT ?= $(ALL_SHOTS)
 RENDERS := $(foreach s,$(SHOT),$(OUT)/$(s).exr)
 
+# A shot whose reference `make reference` has rendered since the scene and its cameras
+# last changed (newer than shots.toml and every file surfelize read) also reports its
+# error against it; a stale or missing one is left out, never compared.
+SCENE_INPUTS = $(SCENE_FILE) $(shell sed -n 's/^  \([^ ]*\).*/\1/p' $(OUT)/scene.d 2>/dev/null)
+fresh_reference = $(and $(wildcard $(OUT)/$(1).ref.exr),$(if $(shell find $(SHOTS_FILE) $(SCENE_INPUTS) -newer $(OUT)/$(1).ref.exr 2>/dev/null),,$(OUT)/$(1).ref.exr))
+
 $(OUT)/%.exr: $(SHOTS_FILE) $(OUT)/scene.pbgi $(OUT)/tree.pbgi $(BIN)/gather
-	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $*
+	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $*$(if $(call fresh_reference,$*), --reference $(call fresh_reference,$*))
 
 render: $(RENDERS)
 

@@ -303,12 +303,23 @@ fn make_reruns_only_gather_when_a_camera_changes() {
     let (status, log) = make(d.path(), &["-q", "render"]);
     assert_eq!(status, 0, "everything is up to date after a render:\n{log}");
 
+    // With a reference rendered since the scene last changed, gather reports its error
+    // against it; a stale one (the cameras edited since) is left out.
+    let (status, log) = make(d.path(), &["reference", "SHOT=small", "REF_SPP=1"]);
+    assert_eq!(status, 0, "{log}");
+    let (_, plan) = make(d.path(), &["-n", "-W", &d.path().join("out/tree.pbgi").display().to_string(), "render"]);
+    let small = plan.lines().find(|l| l.contains("--shot small")).unwrap_or_default();
+    assert!(small.ends_with(&format!("--reference {}", d.path().join("out/small.ref.exr").display())), "{plan}");
+    let side = plan.lines().find(|l| l.contains("--shot side")).unwrap_or_default();
+    assert!(!side.contains("--reference"), "side has no reference:\n{plan}");
+
     edit(d.path(), "scene/shots.toml");
     let (status, plan) = make(d.path(), &["-n", "render"]);
     assert_eq!(status, 0, "{plan}");
     let commands: Vec<&str> = plan.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(commands.len(), 2, "one gather per shot:\n{plan}");
     assert!(commands.iter().all(|l| l.contains("/gather ")), "only gather reruns:\n{plan}");
+    assert!(commands.iter().all(|l| !l.contains("--reference")), "the reference is stale:\n{plan}");
     let (_, plan) = make(d.path(), &["-n", "render", "SHOT=side"]);
     assert!(plan.contains("--shot side") && !plan.contains("--shot small"), "{plan}");
 
