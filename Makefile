@@ -52,13 +52,16 @@ SHOT ?= $(ALL_SHOTS)
 RENDERS := $(foreach s,$(SHOT),$(OUT)/$(s).exr)
 
 # A shot whose reference `make reference` has rendered since the scene and its cameras
-# last changed (newer than shots.toml and every file surfelize read) also reports its
-# error against it; a stale or missing one is left out, never compared.
-SCENE_INPUTS = $(SCENE_FILE) $(shell sed -n 's/^  \([^ ]*\).*/\1/p' $(OUT)/scene.d 2>/dev/null)
-fresh_reference = $(and $(wildcard $(OUT)/$(1).ref.exr),$(if $(shell find $(SHOTS_FILE) $(SCENE_INPUTS) -newer $(OUT)/$(1).ref.exr 2>/dev/null),,$(OUT)/$(1).ref.exr))
+# last changed (newer than shots.toml and every file surfelize read, by the depfile) is
+# compared with it when gather next renders the shot; gather itself checks that the
+# reference fits (size, path length, spp) and only warns when it does not. A reference
+# older than an edit is never passed (make's own rule would also redo it after a change
+# to surfelize or pbgi-reference; this check looks at the sources alone).
+SCENE_INPUTS = $(SCENE_FILE) $(shell sed -n '/^  /{s/^  //;s/ \\$$//;p;}' $(OUT)/scene.d 2>/dev/null)
+fresh_reference = $(and $(wildcard $(OUT)/scene.d),$(wildcard $(OUT)/$(1).ref.exr),$(if $(shell find -H $(SHOTS_FILE) $(SCENE_INPUTS) -newer $(OUT)/$(1).ref.exr 2>/dev/null),,$(OUT)/$(1).ref.exr))
 
 $(OUT)/%.exr: $(SHOTS_FILE) $(OUT)/scene.pbgi $(OUT)/tree.pbgi $(BIN)/gather
-	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $*$(if $(call fresh_reference,$*), --reference $(call fresh_reference,$*))
+	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $*$(foreach r,$(call fresh_reference,$*), --reference-if-fits $(r))
 
 render: $(RENDERS)
 

@@ -307,11 +307,37 @@ fn make_reruns_only_gather_when_a_camera_changes() {
     // against it; a stale one (the cameras edited since) is left out.
     let (status, log) = make(d.path(), &["reference", "SHOT=small", "REF_SPP=1"]);
     assert_eq!(status, 0, "{log}");
-    let (_, plan) = make(d.path(), &["-n", "-W", &d.path().join("out/tree.pbgi").display().to_string(), "render"]);
-    let small = plan.lines().find(|l| l.contains("--shot small")).unwrap_or_default();
-    assert!(small.ends_with(&format!("--reference {}", d.path().join("out/small.ref.exr").display())), "{plan}");
-    let side = plan.lines().find(|l| l.contains("--shot side")).unwrap_or_default();
-    assert!(!side.contains("--reference"), "side has no reference:\n{plan}");
+    let tree = d.path().join("out/tree.pbgi").display().to_string();
+    let plan_of = |shot: &str| {
+        let (_, plan) = make(d.path(), &["-n", "-W", &tree, "render"]);
+        plan.lines()
+            .find(|l| l.contains(&format!("--shot {shot}")))
+            .map(str::to_owned)
+            .unwrap_or_else(|| panic!("{plan}"))
+    };
+    let small_ref = d.path().join("out/small.ref.exr").display().to_string();
+    assert!(plan_of("small").ends_with(&format!("--reference-if-fits {small_ref}")), "{}", plan_of("small"));
+    assert!(!plan_of("side").contains("--reference"), "side has no reference: {}", plan_of("side"));
+    // gather checks the fit itself: 1 spp is too few to compare with, so it warns and
+    // renders as without it.
+    let r = run(
+        "gather",
+        &["out", "--shots", "scene/shots.toml", "--shot", "small", "--reference-if-fits", &small_ref],
+        d.path(),
+    );
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("not compared with a reference") && r.stderr.contains("fewer than 64"), "{}", r.stderr);
+    // --reference is strict: one of another size fails before anything is written.
+    for f in ["side.exr", "side.png", "side.stats.json"] {
+        std::fs::remove_file(d.path().join("out").join(f)).unwrap();
+    }
+    let r =
+        run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "side", "--reference", &small_ref], d.path());
+    assert_clean_failure(&r, "small.ref.exr", "the shot side is 24x24");
+    assert!(!["side.exr", "side.png", "side.stats.json"].iter().any(|f| d.path().join("out").join(f).exists()));
+    // A geometry edit makes the reference stale as well.
+    edit(d.path(), "scene/cornell-box.obj");
+    assert!(!plan_of("small").contains("--reference"), "stale after the OBJ changed: {}", plan_of("small"));
 
     edit(d.path(), "scene/shots.toml");
     let (status, plan) = make(d.path(), &["-n", "render"]);

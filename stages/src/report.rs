@@ -16,6 +16,7 @@
 
 use anyhow::{Context, anyhow, bail};
 use std::fmt::Write as _;
+use std::path::Path;
 
 /// The error measure the speed-up and the plot use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -942,6 +943,36 @@ pub fn interleave<T>(a: Vec<T>, b: Vec<T>) -> Vec<T> {
     }
     out.extend(b);
     out
+}
+
+/// Whether the path-traced reference at `exr` has the size, path length (`max_depth`)
+/// and at least `min_spp` samples asked for, by the `.json` record pbgi-reference
+/// writes beside it: Ok(what it is), or Err(why not). A reference without its record
+/// fits, its spp unknown (said in the Ok text).
+pub fn reference_fits(exr: &Path, size: (u32, u32), max_depth: i32, min_spp: u32) -> Result<String, String> {
+    if !exr.is_file() {
+        return Err(format!("{} does not exist", exr.display()));
+    }
+    let json = exr.with_extension("json");
+    let Some(v) = std::fs::read_to_string(&json).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Ok(format!("{} (no readable {}: spp unknown)", exr.display(), json.display()));
+    };
+    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_i64);
+    let opt = |v: Option<i64>| v.map_or("?".to_owned(), |v| v.to_string());
+    let (w, h, spp, depth) = (get("width"), get("height"), get("spp"), get("max_depth"));
+    if (w, h) != (Some(i64::from(size.0)), Some(i64::from(size.1))) {
+        return Err(format!("{} is {}x{}, not {}x{}", exr.display(), opt(w), opt(h), size.0, size.1));
+    }
+    if depth != Some(i64::from(max_depth)) {
+        return Err(format!("{} has max_depth {}, not {max_depth}", exr.display(), opt(depth)));
+    }
+    match spp {
+        Some(s) if s >= i64::from(min_spp) => {
+            Ok(format!("{} ({s} spp, seed {}, max_depth {max_depth})", exr.display(), opt(get("seed"))))
+        }
+        _ => Err(format!("{} has {} spp, fewer than {min_spp}", exr.display(), opt(spp))),
+    }
 }
 
 #[cfg(test)]

@@ -88,6 +88,11 @@ struct Args {
     /// Compare the beauty layer with this EXR and record the error beside the run time.
     #[arg(long, value_name = "REF.exr")]
     reference: Option<PathBuf>,
+    /// As --reference, but only when REF.exr fits the shot (its SHOT.ref.json beside it
+    /// says the shot's size, max_depth 3 and at least 64 spp); otherwise a warning and
+    /// no comparison (what `make render` passes).
+    #[arg(long, value_name = "REF.exr", conflicts_with = "reference")]
+    reference_if_fits: Option<PathBuf>,
     /// Exposure of the PNG preview (a factor on radiance, 1e-6 to 1e6).
     #[arg(long, default_value_t = 1.0, value_parser = |s: &str| cli::f32_in(s, 1e-6, 1e6))]
     exposure: f32,
@@ -137,6 +142,30 @@ fn body(args: Args) -> anyhow::Result<()> {
 
     let reference = args.reference.as_ref().map(|p| image_io::read_exr(p).map(|img| (p.clone(), img))).transpose()?;
     for shot in selected {
+        // The reference's beauty, checked against the shot before rendering, so that a
+        // mismatch leaves no output behind.
+        let reference_rgb = match (&reference, &args.reference_if_fits) {
+            (Some((path, img)), _) => Some(reference_beauty(path, img, shot)?),
+            (None, Some(path)) => {
+                let record = path.with_extension("json");
+                let fits = (if record.is_file() {
+                    pbgi_stages::report::reference_fits(path, (shot.width, shot.height), 3, MIN_REFERENCE_SPP)
+                } else {
+                    Err(format!("{}: no {} beside it (spp and path length unknown)", path.display(), record.display()))
+                })
+                .map_err(anyhow::Error::msg)
+                .and_then(|_| image_io::read_exr(path).map_err(anyhow::Error::from))
+                .and_then(|img| reference_beauty(path, &img, shot));
+                match fits {
+                    Ok(rgb) => Some(rgb),
+                    Err(e) => {
+                        ui.warn(format!("shot {}: not compared with a reference: {e:#}", shot.name));
+                        None
+                    }
+                }
+            }
+            (None, None) => None,
+        };
         let params = render_params(&args, &scene, shot);
         let camera = Camera::look_at(shot.eye, shot.target, shot.up, shot.fov_degrees, shot.width, shot.height);
         let progress = ui.progress();
@@ -166,24 +195,7 @@ fn body(args: Args) -> anyhow::Result<()> {
         }
         let write_s = write.elapsed().as_secs_f64();
 
-        let error = match &reference {
-            Some((path, img)) => {
-                if img.width != frame.width as usize || img.height != frame.height as usize {
-                    bail!(
-                        "{}: is {}x{}, the shot {} is {}x{}",
-                        path.display(),
-                        img.width,
-                        img.height,
-                        shot.name,
-                        frame.width,
-                        frame.height
-                    );
-                }
-                let layer = if img.channel("beauty.R").is_some() { "beauty" } else { "" };
-                Some(pbgi::metrics::compare(&frame.beauty, &img.rgb(path, layer)?))
-            }
-            None => None,
-        };
+        let error = reference_rgb.as_ref().map(|rgb| pbgi::metrics::compare(&frame.beauty, rgb));
         let g = &stats.gather;
         let receivers = g.receivers.max(1) as f64;
         let splats_per_s = g.splats() as f64 / (stats.gather_thread_s / rayon::current_num_threads() as f64).max(1e-9);
@@ -228,7 +240,7 @@ fn body(args: Args) -> anyhow::Result<()> {
         });
         if let Some(e) = &error {
             report["error"] = json!({
-                "reference": args.reference.as_ref().map(|p| p.display().to_string()),
+                "reference": args.reference.as_ref().or(args.reference_if_fits.as_ref()).map(|p| p.display().to_string()),
                 "rmse": e.rmse, "relmse": e.relmse, "mean_relative": e.mean_relative,
                 "max_abs": e.max_abs, "psnr": e.psnr, "mean_ratio": e.mean_ratio,
             });
@@ -252,6 +264,31 @@ fn body(args: Args) -> anyhow::Result<()> {
         ));
     }
     Ok(())
+}
+
+/// Fewest samples per pixel of a reference `--reference-if-fits` compares with (the
+/// path tracer's default): fewer, and its own noise would be most of the error.
+const MIN_REFERENCE_SPP: u32 = 64;
+
+/// The beauty layer of reference `img` (read from `path`) when it is the size of `shot`.
+fn reference_beauty(
+    path: &std::path::Path,
+    img: &image_io::ChannelImage,
+    shot: &pbgi_formats::shots::ShotDesc,
+) -> anyhow::Result<Vec<glam::Vec3>> {
+    if img.width != shot.width as usize || img.height != shot.height as usize {
+        bail!(
+            "{}: is {}x{}, the shot {} is {}x{}",
+            path.display(),
+            img.width,
+            img.height,
+            shot.name,
+            shot.width,
+            shot.height
+        );
+    }
+    let layer = if img.channel("beauty.R").is_some() { "beauty" } else { "" };
+    Ok(img.rgb(path, layer)?)
 }
 
 fn render_params(args: &Args, scene: &SceneArchive, shot: &ShotDesc) -> RenderParams {

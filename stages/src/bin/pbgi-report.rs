@@ -289,36 +289,6 @@ struct Reference {
     note: String,
 }
 
-/// Whether the reference at `exr` has the size, path length and sample count asked for;
-/// Err(reason) when not.
-fn reference_fits(exr: &Path, size: (u32, u32), max_depth: i32, min_spp: u32) -> Result<String, String> {
-    if !exr.is_file() {
-        return Err(format!("{} does not exist", exr.display()));
-    }
-    let json = exr.with_extension("json");
-    let Ok(v) = read_json(&json) else {
-        return Ok(format!("{} (no readable {}: spp unknown)", exr.display(), json.display()));
-    };
-    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_i64);
-    let (w, h, spp, depth) = (get("width"), get("height"), get("spp"), get("max_depth"));
-    if (w, h) != (Some(i64::from(size.0)), Some(i64::from(size.1))) {
-        return Err(format!("{} is {}x{}, not {}x{}", exr.display(), opt(w), opt(h), size.0, size.1));
-    }
-    if depth != Some(i64::from(max_depth)) {
-        return Err(format!("{} has max_depth {}, not {max_depth}", exr.display(), opt(depth)));
-    }
-    match spp {
-        Some(s) if s >= i64::from(min_spp) => {
-            Ok(format!("{} ({s} spp, seed {}, max_depth {max_depth})", exr.display(), opt(get("seed"))))
-        }
-        _ => Err(format!("{} has {} spp, fewer than --ref-spp {min_spp}", exr.display(), opt(spp))),
-    }
-}
-
-fn opt(v: Option<i64>) -> String {
-    v.map_or("?".to_owned(), |v| v.to_string())
-}
-
 struct Sweep<'a> {
     ui: &'a Ui,
     args: &'a Args,
@@ -346,12 +316,12 @@ impl Sweep<'_> {
 fn ensure_reference(cx: &Sweep, plan: &Plan, out: &Path) -> anyhow::Result<Reference> {
     let given = cx.args.reference.clone().unwrap_or_else(|| cx.args.dir.join(format!("{}.ref.exr", cx.shot)));
     let (w, h) = plan.size;
-    let (path, note) = match reference_fits(&given, plan.size, cx.args.max_depth, plan.ref_spp) {
+    let (path, note) = match report::reference_fits(&given, plan.size, cx.args.max_depth, plan.ref_spp) {
         Ok(note) => (given, note),
         Err(why) => {
             let name = format!("reference-{}-{w}x{h}-d{}-{}spp", cx.shot, cx.args.max_depth, plan.ref_spp);
             let own = out.join(format!("{name}.exr"));
-            match reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp) {
+            match report::reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp) {
                 Ok(note) => {
                     cx.ui.warn(format!("{why}; using {}", own.display()));
                     (own, note)
@@ -369,7 +339,7 @@ fn ensure_reference(cx: &Sweep, plan: &Plan, out: &Path) -> anyhow::Result<Refer
                     a.extend(["-o".to_owned(), out.display().to_string(), "--name".to_owned(), name]);
                     let wall = run_child(cx.ui, &sibling("pbgi-reference")?, &a)?.wall_s;
                     cx.ui.info(format!("reference rendered in {wall:.1} s"));
-                    let note = reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp)
+                    let note = report::reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp)
                         .map_err(|e| anyhow::anyhow!("the reference just rendered does not fit: {e}"))?;
                     (own, note)
                 }
