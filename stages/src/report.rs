@@ -947,16 +947,27 @@ pub fn interleave<T>(a: Vec<T>, b: Vec<T>) -> Vec<T> {
 
 /// Whether the path-traced reference at `exr` has the size, path length (`max_depth`)
 /// and at least `min_spp` samples asked for, by the `.json` record pbgi-reference
-/// writes beside it: Ok(what it is), or Err(why not). A reference without its record
-/// fits, its spp unknown (said in the Ok text).
-pub fn reference_fits(exr: &Path, size: (u32, u32), max_depth: i32, min_spp: u32) -> Result<String, String> {
+/// writes beside it: Ok(what it is), or Err(why not). Without a readable record it
+/// fits, its spp unknown (said in the Ok text), unless `need_record`.
+pub fn reference_fits(
+    exr: &Path,
+    size: (u32, u32),
+    max_depth: i32,
+    min_spp: u32,
+    need_record: bool,
+) -> Result<String, String> {
     if !exr.is_file() {
         return Err(format!("{} does not exist", exr.display()));
     }
     let json = exr.with_extension("json");
     let Some(v) = std::fs::read_to_string(&json).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     else {
-        return Ok(format!("{} (no readable {}: spp unknown)", exr.display(), json.display()));
+        let what = format!("no readable {}: spp and path length unknown", json.display());
+        return if need_record {
+            Err(format!("{}: {what}", exr.display()))
+        } else {
+            Ok(format!("{} ({what})", exr.display()))
+        };
     };
     let get = |k: &str| v.get(k).and_then(serde_json::Value::as_i64);
     let opt = |v: Option<i64>| v.map_or("?".to_owned(), |v| v.to_string());
@@ -978,6 +989,31 @@ pub fn reference_fits(exr: &Path, size: (u32, u32), max_depth: i32, min_spp: u32
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reference_fits_by_the_record_beside_it() {
+        let d = tempfile::tempdir().unwrap();
+        let exr = d.path().join("front.ref.exr");
+        let record = d.path().join("front.ref.json");
+        let fits = |need| reference_fits(&exr, (64, 48), 3, 64, need);
+        assert!(fits(false).unwrap_err().contains("does not exist"));
+        std::fs::write(&exr, b"not read here").unwrap();
+        assert!(fits(false).unwrap().contains("spp and path length unknown"));
+        std::fs::write(&record, b"{ not json").unwrap();
+        assert!(fits(true).unwrap_err().contains("no readable"), "a broken record is refused when needed");
+        let write = |w: u32, h: u32, depth: i32, spp: u32| {
+            let v = serde_json::json!({"width": w, "height": h, "max_depth": depth, "spp": spp, "seed": 1});
+            std::fs::write(&record, v.to_string()).unwrap();
+        };
+        write(64, 48, 3, 1024);
+        assert!(fits(true).unwrap().contains("1024 spp"));
+        write(48, 64, 3, 1024);
+        assert!(fits(true).unwrap_err().contains("is 48x64, not 64x48"));
+        write(64, 48, 2, 1024);
+        assert!(fits(true).unwrap_err().contains("max_depth 2, not 3"));
+        write(64, 48, 3, 63);
+        assert!(fits(true).unwrap_err().contains("63 spp, fewer than 64"));
+    }
 
     fn point(method: Method, wall: f64, e: f64) -> Point {
         Point {

@@ -147,15 +147,11 @@ fn body(args: Args) -> anyhow::Result<()> {
         let reference_rgb = match (&reference, &args.reference_if_fits) {
             (Some((path, img)), _) => Some(reference_beauty(path, img, shot)?),
             (None, Some(path)) => {
-                let record = path.with_extension("json");
-                let fits = (if record.is_file() {
-                    pbgi_stages::report::reference_fits(path, (shot.width, shot.height), 3, MIN_REFERENCE_SPP)
-                } else {
-                    Err(format!("{}: no {} beside it (spp and path length unknown)", path.display(), record.display()))
-                })
-                .map_err(anyhow::Error::msg)
-                .and_then(|_| image_io::read_exr(path).map_err(anyhow::Error::from))
-                .and_then(|img| reference_beauty(path, &img, shot));
+                let fits =
+                    pbgi_stages::report::reference_fits(path, (shot.width, shot.height), 3, MIN_REFERENCE_SPP, true)
+                        .map_err(anyhow::Error::msg)
+                        .and_then(|_| image_io::read_exr(path).map_err(anyhow::Error::from))
+                        .and_then(|img| reference_beauty(path, &img, shot));
                 match fits {
                     Ok(rgb) => Some(rgb),
                     Err(e) => {

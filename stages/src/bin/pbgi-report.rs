@@ -316,12 +316,12 @@ impl Sweep<'_> {
 fn ensure_reference(cx: &Sweep, plan: &Plan, out: &Path) -> anyhow::Result<Reference> {
     let given = cx.args.reference.clone().unwrap_or_else(|| cx.args.dir.join(format!("{}.ref.exr", cx.shot)));
     let (w, h) = plan.size;
-    let (path, note) = match report::reference_fits(&given, plan.size, cx.args.max_depth, plan.ref_spp) {
+    let (path, note) = match report::reference_fits(&given, plan.size, cx.args.max_depth, plan.ref_spp, false) {
         Ok(note) => (given, note),
         Err(why) => {
             let name = format!("reference-{}-{w}x{h}-d{}-{}spp", cx.shot, cx.args.max_depth, plan.ref_spp);
             let own = out.join(format!("{name}.exr"));
-            match report::reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp) {
+            match report::reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp, false) {
                 Ok(note) => {
                     cx.ui.warn(format!("{why}; using {}", own.display()));
                     (own, note)
@@ -339,7 +339,7 @@ fn ensure_reference(cx: &Sweep, plan: &Plan, out: &Path) -> anyhow::Result<Refer
                     a.extend(["-o".to_owned(), out.display().to_string(), "--name".to_owned(), name]);
                     let wall = run_child(cx.ui, &sibling("pbgi-reference")?, &a)?.wall_s;
                     cx.ui.info(format!("reference rendered in {wall:.1} s"));
-                    let note = report::reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp)
+                    let note = report::reference_fits(&own, plan.size, cx.args.max_depth, plan.ref_spp, false)
                         .map_err(|e| anyhow::anyhow!("the reference just rendered does not fit: {e}"))?;
                     (own, note)
                 }
