@@ -180,6 +180,10 @@ pub fn write_text_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<(
     })
 }
 
+/// The path length gather computes, in Mitsuba's `max_depth` segments: direct light
+/// plus one indirect bounce. The default of every tool that renders a reference for it.
+pub const GATHER_MAX_DEPTH: i32 = 3;
+
 /// A `--max-depth` (Mitsuba's meaning: at least 1, or −1 for unlimited) as the path
 /// tracer takes it: `None` for unlimited.
 pub fn max_depth(depth: i32) -> anyhow::Result<Option<u32>> {

@@ -89,7 +89,7 @@ struct Args {
     #[arg(long, value_name = "REF.exr")]
     reference: Option<PathBuf>,
     /// As --reference, but only when REF.exr fits the shot (its SHOT.ref.json beside it
-    /// says the shot's size, max_depth 3 and at least 64 spp); otherwise a warning and
+    /// says the shot's size, gather's max_depth 3 and at least 64 spp); otherwise a warning and
     /// no comparison (what `make render` passes).
     #[arg(long, value_name = "REF.exr", conflicts_with = "reference")]
     reference_if_fits: Option<PathBuf>,
@@ -147,11 +147,16 @@ fn body(args: Args) -> anyhow::Result<()> {
         let reference_rgb = match (&reference, &args.reference_if_fits) {
             (Some((path, img)), _) => Some(reference_beauty(path, img, shot)?),
             (None, Some(path)) => {
-                let fits =
-                    pbgi_stages::report::reference_fits(path, (shot.width, shot.height), 3, MIN_REFERENCE_SPP, true)
-                        .map_err(anyhow::Error::msg)
-                        .and_then(|_| image_io::read_exr(path).map_err(anyhow::Error::from))
-                        .and_then(|img| reference_beauty(path, &img, shot));
+                let fits = pbgi_stages::report::reference_fits(
+                    path,
+                    (shot.width, shot.height),
+                    cli::GATHER_MAX_DEPTH,
+                    MIN_REFERENCE_SPP,
+                    true,
+                )
+                .map_err(anyhow::Error::msg)
+                .and_then(|_| image_io::read_exr(path).map_err(anyhow::Error::from))
+                .and_then(|img| reference_beauty(path, &img, shot));
                 match fits {
                     Ok(rgb) => Some(rgb),
                     Err(e) => {

@@ -37,7 +37,7 @@ struct Args {
     spp: Option<u32>,
     /// Longest path in segments, Mitsuba's max_depth: 2 direct light, 3 one indirect
     /// bounce, -1 unlimited.
-    #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = cli::GATHER_MAX_DEPTH, allow_negative_numbers = true)]
     max_depth: i32,
     /// Override the image size (keeps the shot's field of view).
     #[arg(long, value_name = "W,H")]

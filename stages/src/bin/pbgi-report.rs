@@ -61,7 +61,7 @@ struct Args {
     ref_spp: Option<u32>,
     /// Path length of the path tracer (Mitsuba's max_depth; 3 = one indirect bounce, what
     /// gather computes).
-    #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = cli::GATHER_MAX_DEPTH, allow_negative_numbers = true)]
     max_depth: i32,
     /// Output folder [default: DIR/report].
     #[arg(short, long)]
