@@ -423,9 +423,9 @@ pub const INTERPOLATED_MAX_RECEIVERS: usize = 8;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct InterpolationSpacing(u32);
 
-/// A pixel spacing that is not one of 2, 4, 8, 16.
+/// A pixel spacing that is not a power of two from 2 to a tile's width.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("interpolation spacing {0} is not one of 2, 4, 8, 16 (pixels)")]
+#[error("interpolation spacing {0} is not one of {choices} (pixels)", choices = InterpolationSpacing::choices())]
 pub struct InvalidSpacing(pub u32);
 
 impl InterpolationSpacing {
@@ -443,6 +443,13 @@ impl InterpolationSpacing {
     pub fn pixels(self) -> u32 {
         self.0
     }
+
+    /// The spacings [`InterpolationSpacing::new`] accepts, for messages: "2, 4, 8, 16"
+    /// while a tile is 16 pixels wide, following [`TILE`] if it changes.
+    pub fn choices() -> String {
+        let spacings: Vec<String> = (1..=TILE.ilog2()).map(|k| (1u32 << k).to_string()).collect();
+        spacings.join(", ")
+    }
 }
 
 impl std::fmt::Display for InterpolationSpacing {
@@ -456,7 +463,7 @@ impl std::str::FromStr for InterpolationSpacing {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        let n = s.trim().parse::<u32>().map_err(|_| format!("`{s}` is not one of 2, 4, 8, 16 (pixels)"))?;
+        let n = s.trim().parse::<u32>().map_err(|_| format!("`{s}` is not one of {} (pixels)", Self::choices()))?;
         InterpolationSpacing::new(n).map_err(|e| e.to_string())
     }
 }
@@ -751,6 +758,10 @@ mod tests {
         assert_eq!(InterpolationSpacing::DEFAULT.pixels(), 4);
         assert_eq!("8".parse::<InterpolationSpacing>().map(InterpolationSpacing::pixels), Ok(8));
         assert!("x".parse::<InterpolationSpacing>().is_err() && "6".parse::<InterpolationSpacing>().is_err());
+        // The message lists exactly what `new` accepts.
+        assert_eq!(InterpolationSpacing::choices(), "2, 4, 8, 16");
+        assert_eq!(InvalidSpacing(6).to_string(), "interpolation spacing 6 is not one of 2, 4, 8, 16 (pixels)");
+        assert_eq!("x".parse::<InterpolationSpacing>(), Err("`x` is not one of 2, 4, 8, 16 (pixels)".to_owned()));
         assert_eq!(InterpolationSpacing::DEFAULT.to_string().parse(), Ok(InterpolationSpacing::DEFAULT));
     }
 

@@ -168,6 +168,12 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
         assert_eq!(direct, 0.0, "direct light through the wall");
         assert!(leak < 1e-2, "light leaks through the wall: {leak:.2e} of the lit room");
     }
+    // What a dark-room floor receiver gathers, beside ray casting, which finds it unlit:
+    // a leak with no ratio (dividing by the smallest float printed a 37-digit one).
+    let r = run("gather", &["out", "--shots", "shots.toml", "--microbuffer", "12,20"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let line = r.stdout.lines().find(|l| l.contains("microbuffer 12,20")).unwrap_or_default();
+    assert!(line.contains("ray-cast 0.0000 0.0000 0.0000 (no ratio: ray casting sees no light)"), "{}", r.stdout);
 }
 
 /// A closed room lit by a ceiling lamp, with or without geometry a modeller leaves

@@ -425,15 +425,15 @@ fn write_microbuffer(
     let irradiance =
         |l: &dyn Fn(usize) -> glam::Vec3| (0..res * res).map(|t| l(t) * layout.cos_weight[t]).sum::<glam::Vec3>();
     let (got, want) = (irradiance(&|t| mb.texel_energy(t)), irradiance(&|t| truth[t]));
+    // A receiver that ray casting finds unlit (a dark room behind a wall) has no ratio:
+    // dividing by the smallest float printed a 37-digit number for the leak.
+    let ratio = match want.element_sum() {
+        w if w > 0.0 => format!("ratio {:.4}", got.element_sum() / w),
+        _ => "no ratio: ray casting sees no light".to_owned(),
+    };
     ui.summary(format!(
-        "microbuffer {x},{y}: gathered irradiance {:.4} {:.4} {:.4}, ray-cast {:.4} {:.4} {:.4} (ratio {:.4}) -> {stem}.exr, {stem}.truth.exr",
-        got.x,
-        got.y,
-        got.z,
-        want.x,
-        want.y,
-        want.z,
-        got.element_sum() / want.element_sum().max(f32::MIN_POSITIVE)
+        "microbuffer {x},{y}: gathered irradiance {:.4} {:.4} {:.4}, ray-cast {:.4} {:.4} {:.4} ({ratio}) -> {stem}.exr, {stem}.truth.exr",
+        got.x, got.y, got.z, want.x, want.y, want.z,
     ));
     Ok(())
 }
