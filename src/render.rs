@@ -688,6 +688,40 @@ pub fn microbuffer_at(
     Some((mb, layout, truth))
 }
 
+/// One pixel of an [`audit`]: the irradiance the receiver seen through the pixel's
+/// centre gathers, beside what ray casting finds for it ([`true_microbuffer`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AuditSample {
+    pub pixel: (u32, u32),
+    pub gathered: Rgb,
+    pub ray_cast: Rgb,
+}
+
+/// The centres of an `n`×`n` grid of pixels over `camera`'s image (each the centre of
+/// its cell, so that n = 1 is the image's middle).
+pub fn audit_pixels(camera: &Camera, n: u32) -> Vec<(u32, u32)> {
+    let at = |i: u32, size: u32| ((2 * u64::from(i) + 1) * u64::from(size) / (2 * u64::from(n))) as u32;
+    (0..n).flat_map(|j| (0..n).map(move |i| (i, j))).map(|(i, j)| (at(i, camera.width), at(j, camera.height))).collect()
+}
+
+/// Gathering checked against ray casting over a shot: for each pixel of `pixels`, the
+/// receiver its centre sees is gathered alone ([`gather::gather`], what factorized and
+/// interpolated gathering approximate) and its hemisphere is ray cast against the
+/// scene's exact one-bounce radiance ([`true_microbuffer`]), in parallel; pixels that
+/// see no surface are left out. The ratio of the two irradiances is the gather's own
+/// error, free of a path tracer's noise: where light goes missing (or leaks) in the
+/// microbuffer, and how much. In pixel order whatever the thread count.
+pub fn audit(scene: &SceneRefs<'_>, camera: &Camera, params: &RenderParams, pixels: &[(u32, u32)]) -> Vec<AuditSample> {
+    pixels
+        .par_iter()
+        .filter_map(|&(x, y)| {
+            let (mb, layout, truth) = microbuffer_at(scene, camera, params, x, y)?;
+            let ray_cast = truth.iter().zip(&layout.cos_weight).map(|(&l, &w)| l * w).sum();
+            Some(AuditSample { pixel: (x, y), gathered: mb.integrate(&layout).irradiance, ray_cast })
+        })
+        .collect()
+}
+
 /// Rays per texel side of [`true_microbuffer`] (8×8 per texel).
 const TRUTH_RAYS_PER_TEXEL: u32 = 8;
 

@@ -238,6 +238,62 @@ fn writes_the_microbuffer_a_pixel_sees() {
 }
 
 #[test]
+fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing() {
+    let d = tempfile::tempdir().unwrap();
+    small_cornell(d.path(), 4000);
+    bake(d.path(), "scene/scene.toml", "out");
+    let audit = |threads: &str| {
+        let r = run(
+            "gather",
+            &["out", "--shots", "scene/shots.toml", "--shot", "small", "--audit", "4", "--threads", threads, "-o", "a"],
+            d.path(),
+        );
+        assert_eq!(r.status, 0, "{}", r.stderr);
+        assert!(r.stdout.contains("small audit, 12 receivers at 4x4 pixels"), "{}", r.stdout);
+        assert!(r.stdout.contains("gathered / ray-cast irradiance") && r.stdout.contains("small.audit.json"));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.path().join("a/small.audit.json")).unwrap()).unwrap();
+        json
+    };
+    let one = audit("1");
+    // Of the 40×32 shot's 4×4 cell centres (x 5, 15, 25, 35; y 4, 12, 20, 28), the
+    // column x = 35 looks past the box's right edge: 12 see a surface, each lit. Row by row.
+    let samples = one["samples"].as_array().unwrap();
+    assert_eq!((one["receivers"].as_u64(), one["unlit_receivers"].as_u64(), samples.len()), (Some(12), Some(0), 12));
+    let pixels: Vec<(u64, u64)> =
+        samples.iter().map(|s| (s["pixel"][0].as_u64().unwrap(), s["pixel"][1].as_u64().unwrap())).collect();
+    assert!(pixels.iter().all(|(x, y)| [5, 15, 25, 35].contains(x) && [4, 12, 20, 28].contains(y)), "{pixels:?}");
+    assert!(pixels.windows(2).all(|w| (w[0].1, w[0].0) < (w[1].1, w[1].0)), "row by row: {pixels:?}");
+    for s in samples {
+        for key in ["gathered", "ray_cast"] {
+            let c: Vec<f64> = s[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert!(c.len() == 3 && c.iter().all(|v| v.is_finite() && *v > 0.0), "{key} {c:?}");
+        }
+    }
+    // Gathering matches ray casting to within the microbuffer's error (measured 0.95).
+    let ratio = one["ratio_of_sums"].as_f64().unwrap();
+    assert!((0.85..1.15).contains(&ratio), "gathered / ray-cast {ratio}");
+    let median = one["median_ratio"].as_f64().unwrap();
+    assert!(one["p10_ratio"].as_f64().unwrap() <= median && median <= one["p90_ratio"].as_f64().unwrap());
+    // Whatever the thread count, the same samples; and no image, since nothing rendered.
+    assert_eq!(audit("2")["samples"], one["samples"]);
+    assert!(!d.path().join("a/small.exr").exists() && !d.path().join("a/small.stats.json").exists());
+    // An audit is not a render: it takes no reference and no microbuffer view.
+    for extra in [&["--microbuffer", "1,1"][..], &["--reference", "x.exr"][..], &["--no-indirect"][..]] {
+        let mut args = vec!["out", "--shots", "scene/shots.toml", "--audit", "2"];
+        args.extend_from_slice(extra);
+        let r = run("gather", &args, d.path());
+        assert_eq!(r.status, 2, "{extra:?}: {}", r.stderr);
+        assert!(r.stderr.contains("cannot be used with"), "{extra:?}: {}", r.stderr);
+    }
+    for bad in ["0", "65", "x"] {
+        let r = run("gather", &["out", "--shots", "scene/shots.toml", "--audit", bad], d.path());
+        assert_eq!(r.status, 2, "--audit {bad}: {}", r.stderr);
+        assert!(r.stderr.contains("--audit"), "{}", r.stderr);
+    }
+}
+
+#[test]
 fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 1000);

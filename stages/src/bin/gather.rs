@@ -1,6 +1,8 @@
 //! `gather DIR --shots shots.toml`: renders the shots of a scene from its bake. Reads
 //! `DIR/scene.pbgi` and `DIR/tree.pbgi`; writes `DIR/SHOT.exr` (layers beauty, direct,
 //! indirect, ao, albedo, normal, depth), `DIR/SHOT.png` and `DIR/SHOT.stats.json`.
+//! With `--audit N` it renders nothing and checks gathering against ray casting at N×N
+//! pixels instead (`DIR/SHOT.audit.json`).
 
 use anyhow::{Context, bail};
 use clap::Parser;
@@ -85,6 +87,14 @@ struct Args {
     /// the difference as diff.RGB), and print both irradiances.
     #[arg(long, value_name = "X,Y")]
     microbuffer: Option<String>,
+    /// Instead of rendering, check gathering against ray casting at the centres of N×N
+    /// pixels: each one's receiver gathered alone beside its hemisphere ray cast against
+    /// the exact one-bounce light. Prints the ratio of the two irradiances (sums, median,
+    /// 10th and 90th percentiles) and the pixels missing most light (to look at with
+    /// --microbuffer X,Y); writes SHOT.audit.json.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=64),
+          conflicts_with_all = ["microbuffer", "reference", "reference_if_fits", "no_indirect"])]
+    audit: Option<u32>,
     /// Compare the beauty layer with this EXR and record the error beside the run time.
     #[arg(long, value_name = "REF.exr")]
     reference: Option<PathBuf>,
@@ -169,6 +179,10 @@ fn body(args: Args) -> anyhow::Result<()> {
         };
         let params = render_params(&args, &scene, shot);
         let camera = Camera::look_at(shot.eye, shot.target, shot.up, shot.fov_degrees, shot.width, shot.height);
+        if let Some(n) = args.audit {
+            write_audit(&refs, &camera, &params, n, &out, &shot.name, &ui)?;
+            continue;
+        }
         let progress = ui.progress();
         let started = Instant::now();
         let (frame, stats) = render::render(&refs, &camera, &params, &progress);
@@ -201,21 +215,15 @@ fn body(args: Args) -> anyhow::Result<()> {
         let receivers = g.receivers.max(1) as f64;
         let splats_per_s = g.splats() as f64 / (stats.gather_thread_s / rayon::current_num_threads() as f64).max(1e-9);
         let pixels = f64::from(frame.width) * f64::from(frame.height);
+        let mut parameters = gather_parameters(&params);
+        parameters["filter"] = json!(format!("{:?}", params.filter));
+        parameters["indirect"] = json!(tree.is_some());
+        parameters["interpolation"] = json!(params.interpolation);
+        parameters["interpolation_spacing"] = json!(params.interpolation_spacing.pixels());
         let mut report = json!({
             "shot": shot.name,
             "width": frame.width, "height": frame.height, "spp": params.spp,
-            "parameters": {
-                "max_solid_angle": params.gather.max_solid_angle,
-                "resolution": params.gather.resolution,
-                "near_field": params.gather.near_field,
-                "light_samples": params.light.light,
-                "sky_samples": params.light.sky,
-                "filter": format!("{:?}", params.filter),
-                "seed": params.seed,
-                "indirect": tree.is_some(),
-                "interpolation": params.interpolation,
-                "interpolation_spacing": params.interpolation_spacing.pixels(),
-            },
+            "parameters": parameters,
             "seconds": { "load": load_s, "render": render_s, "write": write_s,
                          "gather_thread": stats.gather_thread_s, "shade_thread": stats.shade_thread_s },
             "threads": rayon::current_num_threads(),
@@ -264,6 +272,83 @@ fn body(args: Args) -> anyhow::Result<()> {
             exr.display()
         ));
     }
+    Ok(())
+}
+
+/// The gathering settings a render's stats and an audit record.
+fn gather_parameters(params: &RenderParams) -> serde_json::Value {
+    json!({
+        "max_solid_angle": params.gather.max_solid_angle,
+        "resolution": params.gather.resolution,
+        "near_field": params.gather.near_field,
+        "light_samples": params.light.light,
+        "sky_samples": params.light.sky,
+        "seed": params.seed,
+    })
+}
+
+/// `--audit N`: gathering against ray casting at N×N pixel centres of one shot, summed
+/// up on stdout and pixel by pixel in SHOT.audit.json.
+#[allow(clippy::too_many_arguments)]
+fn write_audit(
+    refs: &SceneRefs<'_>,
+    camera: &Camera,
+    params: &RenderParams,
+    n: u32,
+    out: &Path,
+    shot: &str,
+    ui: &Ui,
+) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let samples = render::audit(refs, camera, params, &render::audit_pixels(camera, n));
+    let seconds = started.elapsed().as_secs_f64();
+    let level = |c: glam::Vec3| f64::from(c.element_sum()) / 3.0;
+    let (gathered, ray_cast): (f64, f64) =
+        samples.iter().fold((0.0, 0.0), |(g, r), s| (g + level(s.gathered), r + level(s.ray_cast)));
+    // Per-receiver ratios where ray casting finds light; a dark receiver has none.
+    let mut ratios: Vec<f64> =
+        samples.iter().filter(|s| level(s.ray_cast) > 0.0).map(|s| level(s.gathered) / level(s.ray_cast)).collect();
+    ratios.sort_by(f64::total_cmp);
+    let quantile = |q: f64| ratios.get((q * (ratios.len().max(1) - 1) as f64).round() as usize).copied();
+    let (median, p10, p90) = (quantile(0.5), quantile(0.1), quantile(0.9));
+    let mut missing: Vec<&render::AuditSample> = samples.iter().collect();
+    missing.sort_by(|a, b| (level(b.ray_cast) - level(b.gathered)).total_cmp(&(level(a.ray_cast) - level(a.gathered))));
+    let rgb = |c: glam::Vec3| [c.x, c.y, c.z];
+    let report = json!({
+        "shot": shot,
+        "grid": n,
+        "receivers": samples.len(),
+        "unlit_receivers": samples.len() - ratios.len(),
+        "parameters": gather_parameters(params),
+        "ratio_of_sums": (ray_cast > 0.0).then(|| gathered / ray_cast),
+        "median_ratio": median, "p10_ratio": p10, "p90_ratio": p90,
+        "seconds": seconds,
+        "threads": rayon::current_num_threads(),
+        "samples": samples.iter().map(|s| json!({
+            "pixel": [s.pixel.0, s.pixel.1], "gathered": rgb(s.gathered), "ray_cast": rgb(s.ray_cast),
+        })).collect::<Vec<_>>(),
+    });
+    let path = out.join(format!("{shot}.audit.json"));
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    cli::write_text_atomic(&path, &serde_json::to_string_pretty(&report)?)?;
+    let ratio = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
+    let worst: Vec<String> = missing
+        .iter()
+        .take(3)
+        .filter(|s| level(s.ray_cast) > level(s.gathered))
+        .map(|s| format!("{},{} ({:.3} of {:.3})", s.pixel.0, s.pixel.1, level(s.gathered), level(s.ray_cast)))
+        .collect();
+    ui.summary(format!(
+        "{shot} audit, {} receivers at {n}x{n} pixels in {seconds:.1} s: gathered / ray-cast irradiance {} (sums), \
+         median {}, 10-90 % {}-{}; most light missing at {} -> {}",
+        samples.len(),
+        ratio((ray_cast > 0.0).then(|| gathered / ray_cast)),
+        ratio(median),
+        ratio(p10),
+        ratio(p90),
+        if worst.is_empty() { "none".to_owned() } else { worst.join(", ") },
+        path.display()
+    ));
     Ok(())
 }
 
