@@ -17,7 +17,7 @@ RUST_SOURCES := $(shell find src formats/src stages/src -name '*.rs') scripts/mi
 	Cargo.toml formats/Cargo.toml stages/Cargo.toml $(wildcard Cargo.lock)
 
 .DELETE_ON_ERROR:
-.PHONY: all render bake build test lint bench clean reference
+.PHONY: all render bake build test lint bench clean reference audit
 
 all: render
 
@@ -64,6 +64,13 @@ $(OUT)/%.exr: $(SHOTS_FILE) $(OUT)/scene.pbgi $(OUT)/tree.pbgi $(BIN)/gather
 	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $*$(foreach r,$(call fresh_reference,$*), --reference-if-fits $(r))
 
 render: $(RENDERS)
+
+# Gathering checked against ray casting at AUDIT_N×AUDIT_N pixel centres of each shot
+# (gather --audit): a summary line per shot and OUT/SHOT.audit.json. Always reruns (it
+# is a measurement); the bake it reads is made first if it is out of date.
+AUDIT_N ?= 12
+audit: $(SHOTS_FILE) $(OUT)/scene.pbgi $(OUT)/tree.pbgi $(BIN)/gather
+	$(foreach s,$(SHOT),$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $(s) --audit $(AUDIT_N) &&) true
 
 # A converged path-traced reference per shot (the error figures' ground truth):
 # REF_SPP samples per pixel, path length 3 (direct light plus one indirect bounce, what

@@ -278,6 +278,11 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
     // Whatever the thread count, the same samples; and no image, since nothing rendered.
     assert_eq!(audit("2")["samples"], one["samples"]);
     assert!(!d.path().join("a/small.exr").exists() && !d.path().join("a/small.stats.json").exists());
+    // `make audit` runs it for each shot (here the one SHOT names) into the bake's folder.
+    let (status, log) = make(d.path(), &["audit", "SHOT=small", "AUDIT_N=2"]);
+    assert_eq!(status, 0, "{log}");
+    assert!(log.contains("small audit, ") && log.contains("at 2x2 pixels") && !log.contains("side audit"), "{log}");
+    assert!(d.path().join("out/small.audit.json").exists());
     // An audit is not a render: it takes no reference and no microbuffer view.
     for extra in [&["--microbuffer", "1,1"][..], &["--reference", "x.exr"][..], &["--no-indirect"][..]] {
         let mut args = vec!["out", "--shots", "scene/shots.toml", "--audit", "2"];
