@@ -67,10 +67,11 @@ render: $(RENDERS)
 
 # Gathering checked against ray casting at AUDIT_N×AUDIT_N pixel centres of each shot
 # (gather --audit): a summary line per shot and OUT/SHOT.audit.json. Always reruns (it
-# is a measurement); the bake it reads is made first if it is out of date.
+# is a measurement); the bake it reads is made first if it is out of date. One gather
+# for all the shots (SHOT=, else every shot: gather's own default when none is named).
 AUDIT_N ?= 12
 audit: $(SHOTS_FILE) $(OUT)/scene.pbgi $(OUT)/tree.pbgi $(BIN)/gather
-	$(foreach s,$(SHOT),$(BIN)/gather $(OUT) --shots $(SHOTS_FILE) --shot $(s) --audit $(AUDIT_N) &&) true
+	$(BIN)/gather $(OUT) --shots $(SHOTS_FILE)$(foreach s,$(SHOT), --shot $(s)) --audit $(AUDIT_N)
 
 # A converged path-traced reference per shot (the error figures' ground truth):
 # REF_SPP samples per pixel, path length 3 (direct light plus one indirect bounce, what

@@ -697,25 +697,41 @@ pub struct AuditSample {
     pub ray_cast: Rgb,
 }
 
-/// The centres of an `n`×`n` grid of pixels over `camera`'s image (each the centre of
-/// its cell, so that n = 1 is the image's middle).
+/// The pixels containing the cell centres of an `n`×`n` grid over `camera`'s image, row
+/// by row, each pixel once: an image narrower or lower than `n` pixels gets one column or
+/// row per pixel instead (a finer grid would repeat pixels).
 pub fn audit_pixels(camera: &Camera, n: u32) -> Vec<(u32, u32)> {
-    let at = |i: u32, size: u32| ((2 * u64::from(i) + 1) * u64::from(size) / (2 * u64::from(n))) as u32;
-    (0..n).flat_map(|j| (0..n).map(move |i| (i, j))).map(|(i, j)| (at(i, camera.width), at(j, camera.height))).collect()
+    let cells = |size: u32| {
+        let k = n.min(size).max(1);
+        // (2i + 1)·size / 2k rises by size/k ≥ 1 per cell: no pixel twice.
+        (0..k).map(move |i| ((2 * u64::from(i) + 1) * u64::from(size) / (2 * u64::from(k))) as u32)
+    };
+    cells(camera.height).flat_map(|y| cells(camera.width).map(move |x| (x, y))).collect()
 }
 
 /// Gathering checked against ray casting over a shot: for each pixel of `pixels`, the
-/// receiver its centre sees is gathered alone ([`gather::gather`], what factorized and
-/// interpolated gathering approximate) and its hemisphere is ray cast against the
-/// scene's exact one-bounce radiance ([`true_microbuffer`]), in parallel; pixels that
-/// see no surface are left out. The ratio of the two irradiances is the gather's own
-/// error, free of a path tracer's noise: where light goes missing (or leaks) in the
-/// microbuffer, and how much. In pixel order whatever the thread count.
-pub fn audit(scene: &SceneRefs<'_>, camera: &Camera, params: &RenderParams, pixels: &[(u32, u32)]) -> Vec<AuditSample> {
+/// receiver its centre sees is gathered alone ([`gather::gather`], the classical gather
+/// that factorized and interpolated gathering approximate, with `params.gather`'s
+/// settings) and its hemisphere is ray cast against the scene's exact one-bounce
+/// radiance ([`true_microbuffer`]), in parallel. The ratio of the two irradiances is the
+/// gather's own error, free of a path tracer's noise: where light goes missing (or
+/// leaks) in the microbuffer, and how much. Pixels that see no surface are left out, and
+/// without a tree there is nothing to check: the result is then empty. In pixel order
+/// whatever the thread count; `progress` advances by one per pixel.
+pub fn audit(
+    scene: &SceneRefs<'_>,
+    camera: &Camera,
+    params: &RenderParams,
+    pixels: &[(u32, u32)],
+    progress: &dyn Progress,
+) -> Vec<AuditSample> {
+    progress.phase("audit", pixels.len() as u64);
     pixels
         .par_iter()
         .filter_map(|&(x, y)| {
-            let (mb, layout, truth) = microbuffer_at(scene, camera, params, x, y)?;
+            let found = microbuffer_at(scene, camera, params, x, y);
+            progress.advance(1);
+            let (mb, layout, truth) = found?;
             let ray_cast = truth.iter().zip(&layout.cos_weight).map(|(&l, &w)| l * w).sum();
             Some(AuditSample { pixel: (x, y), gathered: mb.integrate(&layout).irradiance, ray_cast })
         })

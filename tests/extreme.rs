@@ -174,6 +174,16 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
     assert_eq!(r.status, 0, "{}", r.stderr);
     let line = r.stdout.lines().find(|l| l.contains("microbuffer 12,20")).unwrap_or_default();
     assert!(line.contains("ray-cast 0.0000 0.0000 0.0000 (no ratio: ray casting sees no light)"), "{}", r.stdout);
+    // The audit of the dark room: every receiver unlit by ray casting, so no ratio, and
+    // what gathering finds there is the leak.
+    let r = run("gather", &["out", "--shots", "shots.toml", "--audit", "3"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let audit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("out/view.audit.json")).unwrap()).unwrap();
+    let receivers = audit["receivers"].as_u64().unwrap();
+    assert!(receivers == 9 && audit["unlit_receivers"].as_u64() == Some(receivers), "{audit}");
+    assert!(audit["ratio_of_sums"].is_null() && audit["median_ratio"].is_null(), "{audit}");
+    assert!(r.stdout.contains("irradiance n/a (sums), median n/a"), "{}", r.stdout);
 }
 
 /// A closed room lit by a ceiling lamp, with or without geometry a modeller leaves

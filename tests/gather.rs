@@ -242,49 +242,94 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
     let d = tempfile::tempdir().unwrap();
     small_cornell(d.path(), 4000);
     bake(d.path(), "scene/scene.toml", "out");
-    let audit = |threads: &str| {
+    let audit = |shots: &str, shot: &str, n: &str, threads: &str| {
         let r = run(
             "gather",
-            &["out", "--shots", "scene/shots.toml", "--shot", "small", "--audit", "4", "--threads", threads, "-o", "a"],
+            &["out", "--shots", shots, "--shot", shot, "--audit", n, "--threads", threads, "-o", "a"],
             d.path(),
         );
         assert_eq!(r.status, 0, "{}", r.stderr);
-        assert!(r.stdout.contains("small audit, 12 receivers at 4x4 pixels"), "{}", r.stdout);
-        assert!(r.stdout.contains("gathered / ray-cast irradiance") && r.stdout.contains("small.audit.json"));
         let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.path().join("a/small.audit.json")).unwrap()).unwrap();
-        json
+            serde_json::from_str(&std::fs::read_to_string(d.path().join(format!("a/{shot}.audit.json"))).unwrap())
+                .unwrap();
+        (json, r)
     };
-    let one = audit("1");
+    let level = |v: &serde_json::Value| v.as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).sum::<f64>() / 3.0;
+    let (one, r) = audit("scene/shots.toml", "small", "4", "1");
+    assert!(r.stdout.contains("small audit, 12 receivers at 4x4 pixels"), "{}", r.stdout);
+    assert!(r.stdout.contains("gathered / ray-cast irradiance") && r.stdout.contains("small.audit.json"));
     // Of the 40×32 shot's 4×4 cell centres (x 5, 15, 25, 35; y 4, 12, 20, 28), the
-    // column x = 35 looks past the box's right edge: 12 see a surface, each lit. Row by row.
+    // column x = 35 looks past the box's right edge: 12 see a surface, each lit.
     let samples = one["samples"].as_array().unwrap();
-    assert_eq!((one["receivers"].as_u64(), one["unlit_receivers"].as_u64(), samples.len()), (Some(12), Some(0), 12));
+    assert_eq!((one["receivers"].as_u64(), one["unlit_receivers"].as_u64()), (Some(12), Some(0)));
+    assert_eq!(one["grid"], serde_json::json!([4, 4]));
     let pixels: Vec<(u64, u64)> =
         samples.iter().map(|s| (s["pixel"][0].as_u64().unwrap(), s["pixel"][1].as_u64().unwrap())).collect();
-    assert!(pixels.iter().all(|(x, y)| [5, 15, 25, 35].contains(x) && [4, 12, 20, 28].contains(y)), "{pixels:?}");
-    assert!(pixels.windows(2).all(|w| (w[0].1, w[0].0) < (w[1].1, w[1].0)), "row by row: {pixels:?}");
+    let expected: Vec<(u64, u64)> = [4, 12, 20, 28].iter().flat_map(|&y| [5, 15, 25].map(|x| (x, y))).collect();
+    assert_eq!(pixels, expected, "row by row");
     for s in samples {
         for key in ["gathered", "ray_cast"] {
             let c: Vec<f64> = s[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
             assert!(c.len() == 3 && c.iter().all(|v| v.is_finite() && *v > 0.0), "{key} {c:?}");
         }
     }
-    // Gathering matches ray casting to within the microbuffer's error (measured 0.95).
+    // Two computations, not one value twice: they differ by the microbuffer's error, which
+    // over the box is a few per cent (measured: 0.959 in all).
+    assert!(samples.iter().all(|s| s["gathered"] != s["ray_cast"]));
     let ratio = one["ratio_of_sums"].as_f64().unwrap();
-    assert!((0.85..1.15).contains(&ratio), "gathered / ray-cast {ratio}");
+    assert!((0.85..1.15).contains(&ratio) && (ratio - 1.0).abs() > 1e-4, "gathered / ray-cast {ratio}");
     let median = one["median_ratio"].as_f64().unwrap();
     assert!(one["p10_ratio"].as_f64().unwrap() <= median && median <= one["p90_ratio"].as_f64().unwrap());
+    // Each sample is what --microbuffer X,Y prints for that pixel's receiver.
+    let r =
+        run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "small", "--microbuffer", "15,12"], d.path());
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let sample = samples.iter().find(|s| s["pixel"] == serde_json::json!([15, 12])).unwrap();
+    let printed = |key: &str| {
+        let rest = &r.stdout[r.stdout.find(key).unwrap_or_else(|| panic!("{}", r.stdout)) + key.len()..];
+        rest.split_whitespace().take(3).map(|v| v.trim_end_matches(',').parse::<f64>().unwrap()).sum::<f64>() / 3.0
+    };
+    for (key, field) in [("gathered irradiance ", "gathered"), ("ray-cast ", "ray_cast")] {
+        assert!(
+            (printed(key) - level(&sample[field])).abs() < 1e-4,
+            "{key}: {} against {}",
+            printed(key),
+            sample[field]
+        );
+    }
     // Whatever the thread count, the same samples; and no image, since nothing rendered.
-    assert_eq!(audit("2")["samples"], one["samples"]);
+    assert_eq!(audit("scene/shots.toml", "small", "4", "2").0["samples"], one["samples"]);
     assert!(!d.path().join("a/small.exr").exists() && !d.path().join("a/small.stats.json").exists());
+
+    // A grid finer than the image takes each pixel once; a view of nothing warns.
+    write(
+        d.path(),
+        "tiny.toml",
+        "[[shot]]\nname = \"tiny\"\neye = [0, 0, 3.9]\ntarget = [0, 0, 0]\nfov = 20\nwidth = 3\nheight = 2\nspp = 1\n\n\
+         [[shot]]\nname = \"away\"\neye = [0, 0, 3.9]\ntarget = [0, 0, 9]\nfov = 20\nwidth = 4\nheight = 4\nspp = 1\n",
+    );
+    let (tiny, _) = audit("tiny.toml", "tiny", "64", "2");
+    assert_eq!(tiny["grid"], serde_json::json!([3, 2]));
+    assert_eq!(tiny["receivers"].as_u64(), Some(6), "each of the 3×2 pixels once: {tiny}");
+    let (away, r) = audit("tiny.toml", "away", "2", "1");
+    assert!(r.stderr.contains("none of the 4 audited pixels sees a surface"), "{}", r.stderr);
+    assert!(r.stdout.contains("irradiance n/a (sums)"), "{}", r.stdout);
+    assert_eq!((away["receivers"].as_u64(), away["ratio_of_sums"].is_null()), (Some(0), true));
+
     // `make audit` runs it for each shot (here the one SHOT names) into the bake's folder.
     let (status, log) = make(d.path(), &["audit", "SHOT=small", "AUDIT_N=2"]);
     assert_eq!(status, 0, "{log}");
     assert!(log.contains("small audit, ") && log.contains("at 2x2 pixels") && !log.contains("side audit"), "{log}");
     assert!(d.path().join("out/small.audit.json").exists());
-    // An audit is not a render: it takes no reference and no microbuffer view.
-    for extra in [&["--microbuffer", "1,1"][..], &["--reference", "x.exr"][..], &["--no-indirect"][..]] {
+    // An audit is not a render: it takes no reference, microbuffer view or render setting.
+    for extra in [
+        &["--microbuffer", "1,1"][..],
+        &["--reference", "x.exr"][..],
+        &["--no-indirect"][..],
+        &["--spp", "4"][..],
+        &["--per-receiver"][..],
+        &["--no-interpolation"][..],
+    ] {
         let mut args = vec!["out", "--shots", "scene/shots.toml", "--audit", "2"];
         args.extend_from_slice(extra);
         let r = run("gather", &args, d.path());

@@ -88,12 +88,14 @@ struct Args {
     #[arg(long, value_name = "X,Y")]
     microbuffer: Option<String>,
     /// Instead of rendering, check gathering against ray casting at the centres of N×N
-    /// pixels: each one's receiver gathered alone beside its hemisphere ray cast against
-    /// the exact one-bounce light. Prints the ratio of the two irradiances (sums, median,
-    /// 10th and 90th percentiles) and the pixels missing most light (to look at with
+    /// pixels: each one's receiver gathered alone (the classical gather, which factorized
+    /// and interpolated gathering approximate) beside its hemisphere ray cast against the
+    /// exact one-bounce light. Prints the ratio of the two irradiances (sums, median, 10th
+    /// and 90th percentiles) and the pixels missing most light (to look at with
     /// --microbuffer X,Y); writes SHOT.audit.json.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=64),
-          conflicts_with_all = ["microbuffer", "reference", "reference_if_fits", "no_indirect"])]
+          conflicts_with_all = ["microbuffer", "reference", "reference_if_fits", "no_indirect", "spp",
+              "factorized", "per_receiver", "interpolation", "no_interpolation", "interpolation_spacing", "exposure"])]
     audit: Option<u32>,
     /// Compare the beauty layer with this EXR and record the error beside the run time.
     #[arg(long, value_name = "REF.exr")]
@@ -289,7 +291,6 @@ fn gather_parameters(params: &RenderParams) -> serde_json::Value {
 
 /// `--audit N`: gathering against ray casting at N×N pixel centres of one shot, summed
 /// up on stdout and pixel by pixel in SHOT.audit.json.
-#[allow(clippy::too_many_arguments)]
 fn write_audit(
     refs: &SceneRefs<'_>,
     camera: &Camera,
@@ -300,27 +301,47 @@ fn write_audit(
     ui: &Ui,
 ) -> anyhow::Result<()> {
     let started = Instant::now();
-    let samples = render::audit(refs, camera, params, &render::audit_pixels(camera, n));
+    let pixels = render::audit_pixels(camera, n);
+    let samples = {
+        let progress = ui.progress();
+        render::audit(refs, camera, params, &pixels, &progress)
+    };
     let seconds = started.elapsed().as_secs_f64();
+    if let Some(s) = samples.iter().find(|s| !(s.gathered.is_finite() && s.ray_cast.is_finite())) {
+        bail!(
+            "shot {shot}: the audit of pixel {},{} is not finite (gathered {}, ray-cast {}), nothing written \
+             (a bug: please report it with the scene)",
+            s.pixel.0,
+            s.pixel.1,
+            s.gathered,
+            s.ray_cast
+        );
+    }
+    if samples.is_empty() {
+        ui.warn(format!("shot {shot}: none of the {} audited pixels sees a surface", pixels.len()));
+    }
     let level = |c: glam::Vec3| f64::from(c.element_sum()) / 3.0;
     let (gathered, ray_cast): (f64, f64) =
         samples.iter().fold((0.0, 0.0), |(g, r), s| (g + level(s.gathered), r + level(s.ray_cast)));
+    let ratio_of_sums = (ray_cast > 0.0).then(|| gathered / ray_cast);
     // Per-receiver ratios where ray casting finds light; a dark receiver has none.
     let mut ratios: Vec<f64> =
         samples.iter().filter(|s| level(s.ray_cast) > 0.0).map(|s| level(s.gathered) / level(s.ray_cast)).collect();
     ratios.sort_by(f64::total_cmp);
     let quantile = |q: f64| ratios.get((q * (ratios.len().max(1) - 1) as f64).round() as usize).copied();
     let (median, p10, p90) = (quantile(0.5), quantile(0.1), quantile(0.9));
-    let mut missing: Vec<&render::AuditSample> = samples.iter().collect();
+    let mut missing: Vec<&render::AuditSample> =
+        samples.iter().filter(|s| level(s.ray_cast) > level(s.gathered)).collect();
     missing.sort_by(|a, b| (level(b.ray_cast) - level(b.gathered)).total_cmp(&(level(a.ray_cast) - level(a.gathered))));
     let rgb = |c: glam::Vec3| [c.x, c.y, c.z];
+    let columns = pixels.iter().filter(|p| p.1 == pixels[0].1).count();
     let report = json!({
         "shot": shot,
-        "grid": n,
+        "grid": [columns, pixels.len() / columns.max(1)],
         "receivers": samples.len(),
         "unlit_receivers": samples.len() - ratios.len(),
         "parameters": gather_parameters(params),
-        "ratio_of_sums": (ray_cast > 0.0).then(|| gathered / ray_cast),
+        "ratio_of_sums": ratio_of_sums,
         "median_ratio": median, "p10_ratio": p10, "p90_ratio": p90,
         "seconds": seconds,
         "threads": rayon::current_num_threads(),
@@ -331,18 +352,18 @@ fn write_audit(
     let path = out.join(format!("{shot}.audit.json"));
     std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
     cli::write_text_atomic(&path, &serde_json::to_string_pretty(&report)?)?;
-    let ratio = |r: Option<f64>| r.map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
+    let ratio = |r: Option<f64>| r.map_or_else(|| "n/a".to_owned(), |r| format!("{r:.3}"));
     let worst: Vec<String> = missing
         .iter()
         .take(3)
-        .filter(|s| level(s.ray_cast) > level(s.gathered))
         .map(|s| format!("{},{} ({:.3} of {:.3})", s.pixel.0, s.pixel.1, level(s.gathered), level(s.ray_cast)))
         .collect();
     ui.summary(format!(
-        "{shot} audit, {} receivers at {n}x{n} pixels in {seconds:.1} s: gathered / ray-cast irradiance {} (sums), \
-         median {}, 10-90 % {}-{}; most light missing at {} -> {}",
+        "{shot} audit, {} receivers at {columns}x{} pixels in {seconds:.1} s: gathered / ray-cast irradiance {} \
+         (sums), median {}, 10 to 90 % {} to {}; most light missing at {} -> {}",
         samples.len(),
-        ratio((ray_cast > 0.0).then(|| gathered / ray_cast)),
+        pixels.len() / columns.max(1),
+        ratio(ratio_of_sums),
         ratio(median),
         ratio(p10),
         ratio(p90),
