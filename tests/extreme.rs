@@ -184,6 +184,7 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
     assert!(receivers == 9 && audit["unlit_receivers"].as_u64() == Some(receivers), "{audit}");
     assert!(audit["ratio_of_sums"].is_null() && audit["median_ratio"].is_null(), "{audit}");
     assert!(r.stdout.contains("irradiance n/a (sums), median n/a"), "{}", r.stdout);
+    assert!(r.stdout.contains("; 9 unlit by ray casting, gathering "), "{}", r.stdout);
 }
 
 /// A closed room lit by a ceiling lamp, with or without geometry a modeller leaves

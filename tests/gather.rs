@@ -278,24 +278,24 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
     assert!(samples.iter().all(|s| s["gathered"] != s["ray_cast"]));
     let ratio = one["ratio_of_sums"].as_f64().unwrap();
     assert!((0.85..1.15).contains(&ratio) && (ratio - 1.0).abs() > 1e-4, "gathered / ray-cast {ratio}");
+    // The median is one receiver's ratio (of the 12 listed).
+    let ratios: Vec<f64> = samples.iter().map(|s| level(&s["gathered"]) / level(&s["ray_cast"])).collect();
     let median = one["median_ratio"].as_f64().unwrap();
-    assert!(one["p10_ratio"].as_f64().unwrap() <= median && median <= one["p90_ratio"].as_f64().unwrap());
+    assert!(ratios.iter().any(|r| (r - median).abs() < 1e-6), "median {median} of {ratios:?}");
     // Each sample is what --microbuffer X,Y prints for that pixel's receiver.
     let r =
         run("gather", &["out", "--shots", "scene/shots.toml", "--shot", "small", "--microbuffer", "15,12"], d.path());
     assert_eq!(r.status, 0, "{}", r.stderr);
     let sample = samples.iter().find(|s| s["pixel"] == serde_json::json!([15, 12])).unwrap();
-    let printed = |key: &str| {
+    let printed = |key: &str| -> Vec<f64> {
         let rest = &r.stdout[r.stdout.find(key).unwrap_or_else(|| panic!("{}", r.stdout)) + key.len()..];
-        rest.split_whitespace().take(3).map(|v| v.trim_end_matches(',').parse::<f64>().unwrap()).sum::<f64>() / 3.0
+        rest.split_whitespace().take(3).map(|v| v.trim_end_matches(',').parse::<f64>().unwrap()).collect()
     };
     for (key, field) in [("gathered irradiance ", "gathered"), ("ray-cast ", "ray_cast")] {
-        assert!(
-            (printed(key) - level(&sample[field])).abs() < 1e-4,
-            "{key}: {} against {}",
-            printed(key),
-            sample[field]
-        );
+        // Printed to 4 decimals: within 5e-5 per channel.
+        let json: Vec<f64> = sample[field].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let close = printed(key).iter().zip(&json).all(|(p, j)| (p - j).abs() < 6e-5);
+        assert!(close, "{key}: {:?} against {json:?}", printed(key));
     }
     // Whatever the thread count, the same samples; and no image, since nothing rendered.
     assert_eq!(audit("scene/shots.toml", "small", "4", "2").0["samples"], one["samples"]);
@@ -310,7 +310,9 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
     );
     let (tiny, _) = audit("tiny.toml", "tiny", "64", "2");
     assert_eq!(tiny["grid"], serde_json::json!([3, 2]));
-    assert_eq!(tiny["receivers"].as_u64(), Some(6), "each of the 3×2 pixels once: {tiny}");
+    let pixels: Vec<serde_json::Value> =
+        tiny["samples"].as_array().unwrap().iter().map(|s| s["pixel"].clone()).collect();
+    assert_eq!(serde_json::Value::Array(pixels), serde_json::json!([[0, 0], [1, 0], [2, 0], [0, 1], [1, 1], [2, 1]]));
     let (away, r) = audit("tiny.toml", "away", "2", "1");
     assert!(r.stderr.contains("none of the 4 audited pixels sees a surface"), "{}", r.stderr);
     assert!(r.stdout.contains("irradiance n/a (sums)"), "{}", r.stdout);
@@ -328,7 +330,11 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
         &["--no-indirect"][..],
         &["--spp", "4"][..],
         &["--per-receiver"][..],
+        &["--factorized", "0.1"][..],
+        &["--interpolation", "0.1"][..],
         &["--no-interpolation"][..],
+        &["--interpolation-spacing", "8"][..],
+        &["--exposure", "2"][..],
     ] {
         let mut args = vec!["out", "--shots", "scene/shots.toml", "--audit", "2"];
         args.extend_from_slice(extra);

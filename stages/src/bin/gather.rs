@@ -318,7 +318,10 @@ fn write_audit(
         );
     }
     if samples.is_empty() {
-        ui.warn(format!("shot {shot}: none of the {} audited pixels sees a surface", pixels.len()));
+        ui.warn(format!(
+            "shot {shot}: none of the {} audited pixels sees a surface (check the shot's eye and target)",
+            pixels.len()
+        ));
     }
     let level = |c: glam::Vec3| f64::from(c.element_sum()) / 3.0;
     let (gathered, ray_cast): (f64, f64) =
@@ -358,16 +361,29 @@ fn write_audit(
         .take(3)
         .map(|s| format!("{},{} ({:.3} of {:.3})", s.pixel.0, s.pixel.1, level(s.gathered), level(s.ray_cast)))
         .collect();
+    let missing_text = if worst.is_empty() {
+        "no pixel missing light".to_owned()
+    } else {
+        format!("most missing at {}", worst.join(", "))
+    };
+    // Receivers ray casting finds unlit have no ratio; what they gather is a leak.
+    let unlit: Vec<f64> = samples.iter().filter(|s| level(s.ray_cast) <= 0.0).map(|s| level(s.gathered)).collect();
+    let unlit_text = match unlit.len() {
+        0 => String::new(),
+        k => format!(
+            "; {k} unlit by ray casting, gathering {:.3e} there on average",
+            unlit.iter().sum::<f64>() / k as f64
+        ),
+    };
     ui.summary(format!(
         "{shot} audit, {} receivers at {columns}x{} pixels in {seconds:.1} s: gathered / ray-cast irradiance {} \
-         (sums), median {}, 10 to 90 % {} to {}; most light missing at {} -> {}",
+         (sums), median {}, 10th to 90th percentile {} to {}; {missing_text}{unlit_text} -> {}",
         samples.len(),
         pixels.len() / columns.max(1),
         ratio(ratio_of_sums),
         ratio(median),
         ratio(p10),
         ratio(p90),
-        if worst.is_empty() { "none".to_owned() } else { worst.join(", ") },
         path.display()
     ));
     Ok(())
