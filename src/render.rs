@@ -688,6 +688,13 @@ pub fn microbuffer_at(
     Some((mb, layout, truth))
 }
 
+/// The irradiance a receiver's microbuffer `mb` gathers and the one its ray-cast view
+/// `truth` ([`microbuffer_at`]) gives, each the cosine-weighted sum over the texels.
+pub fn irradiances(mb: &Microbuffer, layout: &Layout, truth: &[Rgb]) -> (Rgb, Rgb) {
+    let ray_cast = truth.iter().zip(&layout.cos_weight).map(|(&l, &w)| l * w).sum();
+    (mb.integrate(layout).irradiance, ray_cast)
+}
+
 /// One pixel of an [`audit`]: the irradiance the receiver seen through the pixel's
 /// centre gathers, beside what ray casting finds for it ([`true_microbuffer`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -732,8 +739,8 @@ pub fn audit(
             let found = microbuffer_at(scene, camera, params, x, y);
             progress.advance(1);
             let (mb, layout, truth) = found?;
-            let ray_cast = truth.iter().zip(&layout.cos_weight).map(|(&l, &w)| l * w).sum();
-            Some(AuditSample { pixel: (x, y), gathered: mb.integrate(&layout).irradiance, ray_cast })
+            let (gathered, ray_cast) = irradiances(&mb, &layout, &truth);
+            Some(AuditSample { pixel: (x, y), gathered, ray_cast })
         })
         .collect()
 }

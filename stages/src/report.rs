@@ -945,6 +945,12 @@ pub fn interleave<T>(a: Vec<T>, b: Vec<T>) -> Vec<T> {
     out
 }
 
+/// A JSON file (a stage's record), with its path in the error.
+pub fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", path.display()))
+}
+
 /// Whether the path-traced reference at `exr` has the size, path length (`max_depth`)
 /// and at least `min_spp` samples asked for, by the `.json` record pbgi-reference
 /// writes beside it: Ok(what it is), or Err(why not). Without a readable record it
@@ -960,8 +966,7 @@ pub fn reference_fits(
         return Err(format!("{} does not exist", exr.display()));
     }
     let json = exr.with_extension("json");
-    let Some(v) = std::fs::read_to_string(&json).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
+    let Ok(v) = read_json(&json) else {
         let what = format!("no readable {}: spp and path length unknown", json.display());
         return if need_record {
             Err(format!("{}: {what}", exr.display()))

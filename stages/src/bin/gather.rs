@@ -544,9 +544,7 @@ fn write_microbuffer(
     };
     image_io::write_exr(&out.join(format!("{stem}.truth.exr")), &truth_img)?;
     image_io::write_png(&out.join(format!("{stem}.truth.png")), res, res, &seen, 1.0)?;
-    let irradiance =
-        |l: &dyn Fn(usize) -> glam::Vec3| (0..res * res).map(|t| l(t) * layout.cos_weight[t]).sum::<glam::Vec3>();
-    let (got, want) = (irradiance(&|t| mb.texel_energy(t)), irradiance(&|t| truth[t]));
+    let (got, want) = render::irradiances(&mb, &layout, &truth);
     // A receiver that ray casting finds unlit (a dark room behind a wall) has no ratio:
     // dividing by the smallest float printed a 37-digit number for the leak.
     let ratio = match want.element_sum() {

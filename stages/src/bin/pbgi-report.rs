@@ -262,11 +262,6 @@ fn run_child(ui: &Ui, program: &Path, args: &[String]) -> anyhow::Result<Finishe
     spawn(ui, program, args)?.success()
 }
 
-fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", path.display()))
-}
-
 fn json_f64(v: &serde_json::Value, path: &Path, keys: &[&str]) -> anyhow::Result<f64> {
     keys.iter()
         .try_fold(v, |v, k| v.get(k))
@@ -598,7 +593,7 @@ fn measure(
         let (wall, render) = match &runner {
             Runner::Stage { program, json, keys } => {
                 let wall = run_child(cx.ui, program, &args)?.wall_s;
-                (wall, json_f64(&read_json(json)?, json, keys)?)
+                (wall, json_f64(&report::read_json(json)?, json, keys)?)
             }
             Runner::Mitsuba { mitsuba, json, spp } => {
                 let (wall, run) = mitsuba.render(cx.ui, &args, *spp, plan.size)?;
