@@ -24,15 +24,33 @@
 //!
 //! Per texel, three layers: the nearest surface (radiance sum S₁ with exact coverage c₁
 //! and enlarged coverage o₁), the second-nearest (S₂, c₂, o₂), and the energy E_b and
-//! coverage c_b of all the rest. A splat joins the layer whose surface it lies on; a
-//! splat in front of a layer pushes it back (the second, with what it leaves open of
+//! coverage c_b of all the rest. A splat joins the layer whose surface it lies on
+//! (unless it lies beyond the second surface's plane, below); a splat in front of a
+//! layer pushes it back (the second, with what it leaves open of
 //! the rest, folds into the rest); a splat behind both adds to the rest, unless it is
 //! a far side (turned away and black), which lies inside its solid's outline and hides
 //! nothing there that the near side does not (nor does a far side folded back). Two layers,
 //! not one: a closed object's far side (black where it is turned away) must hide what
 //! lies beyond the gaps its near side leaves (a box's sides, a wall one surfel thick);
-//! with one layer, 0.9 % of a lit room showed through such a wall (0.4 % now) and
-//! Sponza's atrium came out 14 % off per pixel (9.3 % now).
+//! with one layer, 0.9 % of a lit room showed through such a wall (0.3–0.5 % now) and
+//! Sponza's atrium came out 14 % off per pixel (9.5 % now).
+//!
+//! A splat beyond the second surface's plane (on the far side from the receiver, by
+//! more than both tolerances) goes to the rest, even when it lies on the nearest
+//! surface's plane: that plane continuing behind something standing on it (the floor
+//! behind a box, a side wall behind a thin wall) is hidden by it, not more of the
+//! nearest surface. Merged into the nearest layer by the same-surface test, it shone
+//! through: the floor in front of the Cornell box's tall box came out 13 % too bright
+//! (4 % now), and the dark room beyond a thin wall got 0.38–0.49 % of the lit room's
+//! light (0.32–0.46 % now, `tests/extreme.rs`). Not behind a second surface in the near
+//! field (a disk's splat larger than a texel), whose plane is a poor stand-in for its
+//! outline; nor for a splat nearer than the front, or a receiver on the second's plane.
+//! It needs the second surface to have arrived first: traversal goes near to far, so
+//! the wall usually comes before the floor beyond it, but not always (nor does a
+//! factorized far field, splatted apart). The Cornell box's error stayed 1.83 % (1.72 %
+//! per receiver, from 1.74 %); Sponza's audit kept its light at the defaults (0.916 of
+//! ray casting's, from 0.915) and came closer per receiver (median ratio 0.921, from
+//! 0.914), but lost 0.4 % at R 32, σ 0.02 (0.923, from 0.927).
 //!
 //! Compositing front to back, a layer behind shows through the open share 1 − min(o, 1)
 //! of those in front as what it is suggests ([`Microbuffer::composite`]): a far side
@@ -45,7 +63,7 @@
 //! black walls, 8 % above a black block, and a quarter of a lit box top seen at a
 //! shallow angle, all in texels that two surfaces share.
 //!
-//! Splats belong to the nearest surface when their normals agree (cos > 0.5) and the
+//! Splats belong to a layer's surface when their normals agree (cos > 0.5) and the
 //! splat lies on its plane within both splats' tolerances (a cluster's thickness), or
 //! within the sagitta a smooth surface bending between the two normals would have: a
 //! plane, not a depth band, because a wall seen edge-on spans any depth within a texel.
@@ -54,9 +72,9 @@
 //! directions per texel in their cone, antialiased by the hits' distance to the rim.
 //!
 //! Measured (Cornell box front, 512², 4 spp, R = 16, σ = 0.1, against a 4096-spp
-//! path-traced reference): beauty 1.75 % mean relative error per receiver, 1.89 % by
+//! path-traced reference): beauty 1.72 % mean relative error per receiver, 1.83 % by
 //! default (factorized and interpolated), whose indirect layer is 3 % too dark on
-//! average (mean ratio 0.970), most of it where several surfaces share texels at R 16.
+//! average (mean ratio 0.968), most of it where several surfaces share texels at R 16.
 
 use crate::Rgb;
 use crate::sampling::{orthonormal_basis, square_to_disk};
@@ -196,7 +214,8 @@ impl Layout {
 
 /// One texel's layers: the nearest surface (depth, radiance sum S₁ with exact coverage
 /// c₁, enlarged coverage o₁), the second-nearest (the same, 0 coverage: none yet), and
-/// the rest (energy E_b and coverage c_b). A splat reads and writes one cache line.
+/// the rest (energy E_b and coverage c_b). A splat reads and writes one cache line (and,
+/// where a second surface is there, reads that surface's plane beside it).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(64))]
 pub struct Texel {
@@ -517,6 +536,37 @@ impl Microbuffer {
         (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
     }
 
+    /// Whether splat surface `s` lies beyond the plane of texel `t`'s second surface,
+    /// on the side away from the receiver (which sits at the origin of the splat
+    /// points), by more than both tolerances: hidden by it as far as it covers the
+    /// texel. A far side (a sheet seen from behind) counts: it is as opaque as a near
+    /// side. Only while the second surface's first splat, if a disk (tolerance half its
+    /// radius), subtends less than a texel (π·(2·tolerance)² / d² < 2π/R²): a nearer
+    /// disk is in the near field, where its own outline, not its plane, says what it
+    /// hides (a disk at a convex edge pokes past it, and its plane would hide everything
+    /// beyond; Sponza's audit at R 32 lost 1 % of its light that way). A cluster's
+    /// tolerance is its thickness, smaller than its size, so the test keeps its plane:
+    /// it is splatted only where it is small, and flat where its plane matters. And not
+    /// when the receiver lies on that plane, where its side of it is rounding. Even a splat that
+    /// the bend test would put on the second surface's smooth continuation goes behind:
+    /// keeping those on the second layer made the Cornell box darker.
+    #[inline]
+    fn beyond_second(&self, t: usize, s: &SplatSurface) -> bool {
+        if self.texels[t].occlusion2 == 0.0 {
+            return false;
+        }
+        let f = &self.front2[t];
+        let size_in_texels = 2.0 * f.tolerance * self.res as f32;
+        if 2.0 * f.point.length_squared() < size_in_texels * size_in_texels {
+            return false;
+        }
+        let receiver_side = -f.normal.dot(f.point);
+        let splat_side = f.normal.dot(s.point - f.point);
+        receiver_side * splat_side < 0.0
+            && receiver_side.abs() > f.tolerance
+            && splat_side.abs() > f.tolerance + s.tolerance
+    }
+
     /// The second surface over the rest, as energy and covered share (for folding it
     /// into the rest when a nearer surface arrives).
     #[inline]
@@ -537,6 +587,16 @@ impl Microbuffer {
         }
         if self.texels[t].occlusion == 0.0 {
             self.set_front(t, a, o, l, z, surface);
+            return;
+        }
+        if z >= self.texels[t].depth && self.beyond_second(t, surface) {
+            // Behind the second surface's plane: the nearest surface's plane continuing
+            // behind a thin wall, or the floor behind a box, is not that surface seen
+            // again; it lies behind both, seen through what they leave open.
+            if !is_far_side(surface, l) {
+                self.texels[t].behind += a * l;
+                self.texels[t].behind_cover += a;
+            }
             return;
         }
         if same_surface(&self.front[t], surface) {
@@ -918,6 +978,52 @@ mod tests {
         mb.splat_square(&l, dir, 2.0, sub(0.7), Rgb::ONE, &facing(2.0));
         assert!((mb.texel_energy(t).x - 0.7).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_surface_continuing_behind_what_stands_on_it_is_hidden_there() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        let t = 5 * 16 + 7;
+        let dir = l.direction[t];
+        // A floor seen edge-on along the texel (its plane holds the line of sight), and
+        // a black wall standing on it 1.5 away, facing the receiver.
+        let floor_normal = dir.cross(Vec3::X).normalize();
+        let floor = |d: f32| SplatSurface { point: dir * d, normal: floor_normal, tolerance: 0.01 };
+        let wall = SplatSurface { point: dir * 1.5, normal: -dir, tolerance: 0.01 };
+        let sub = |share: f32| share * l.texel_solid_angle;
+        // The dark near floor over 30 % of the texel, the wall over half, and the lit
+        // floor beyond the wall over all of it: it shows only through the open 20 %,
+        // in either order of the wall and the near floor. (Joined to the near floor as
+        // the same surface, all of it showed: energy 1.)
+        for near_first in [true, false] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            if near_first {
+                mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
+            }
+            mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &wall);
+            if !near_first {
+                mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
+            }
+            mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
+            let e = mb.texel_energy(t).x;
+            assert!((e - 0.2).abs() < 1e-4, "near floor first {near_first}: {e}");
+        }
+        // The floor in front of the wall is the nearest surface seen again: it adds.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
+        mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &wall);
+        mb.splat_square(&l, dir, 1.2, sub(0.4), Rgb::ONE, &floor(1.2));
+        assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // A second surface in the near field (tolerance 0.01: a disk of radius 0.02,
+        // which 0.05 away would span several texels): its plane is no stand-in for its
+        // outline, and the floor beyond joins the near floor as before.
+        let close = SplatSurface { point: dir * 0.05, normal: -dir, tolerance: 0.01 };
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 0.03, sub(0.3), Rgb::ZERO, &floor(0.03));
+        mb.splat_square(&l, dir, 0.05, sub(0.5), Rgb::ZERO, &close);
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
+        assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
     }
 
     #[test]

@@ -125,48 +125,61 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 }
 
 /// A closed 4×2×2 box split into two rooms by a wall one surfel radius thick (two
-/// back-to-back sheets), with a lamp in the left room only. No path of light reaches the
-/// right room, so its render must be black but for leaks through the wall; the bound is
-/// a fraction of the lit room's brightness. Direct light is exact (0: shadow rays are
-/// watertight); gathered light leaks 0.38–0.45 % (measured; 0.88–0.96 % before the
-/// microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the near
-/// sheet's splats leave at grazing angles). The issue asks for no leak: this bound is a
-/// guard against it growing, not the goal.
+/// sheets, facing each other or facing out as a thin solid's faces), with a lamp in the
+/// left room only. No path of light reaches the right room, so its render must be black
+/// but for leaks through the wall; the bound is a fraction of the lit room's brightness.
+/// Direct light is exact (0: shadow rays are watertight); gathered light leaks
+/// 0.32–0.46 % with the sheets facing each other and 0.19–0.28 % facing out (measured;
+/// 0.88–0.96 % before the microbuffer kept a second layer, the wall's far sheet, to fill
+/// the gaps that the near sheet's splats leave at grazing angles; 0.38–0.49 % facing
+/// each other before a splat beyond the second layer's plane went behind it, where the
+/// side walls and the floor, continuing through the wall into the lit room, had joined
+/// the dark room's nearest surface). The issue asks for no leak: this bound is a guard
+/// against it growing, not the goal.
 #[test]
 fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
-    let d = tempfile::tempdir().unwrap();
     // 20 000 surfels over 48 m² of surface: radius √(48 / (π·20 000)) = 0.0276.
     let h = 0.0276 / 2.0;
-    write(d.path(), "rooms.mtl", "newmtl wall\nKd 0.8 0.8 0.8\nnewmtl lamp\nKd 0 0 0\nKe 20 20 20\n");
-    let obj = format!(
-        "mtllib rooms.mtl\n\
+    let rooms = |wall_faces: &str| {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "rooms.mtl", "newmtl wall\nKd 0.8 0.8 0.8\nnewmtl lamp\nKd 0 0 0\nKe 20 20 20\n");
+        let obj = format!(
+            "mtllib rooms.mtl\n\
          v -2 0 -1\nv 2 0 -1\nv 2 2 -1\nv -2 2 -1\nv -2 0 1\nv 2 0 1\nv 2 2 1\nv -2 2 1\n\
          v {a} 0 -1\nv {a} 0 1\nv {a} 2 1\nv {a} 2 -1\nv {b} 0 -1\nv {b} 0 1\nv {b} 2 1\nv {b} 2 -1\n\
          v -1.5 1.99 -0.5\nv -0.5 1.99 -0.5\nv -0.5 1.99 0.5\nv -1.5 1.99 0.5\n\
          usemtl wall\n\
          f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 4 3 7 8\nf 1 4 8 5\nf 2 6 7 3\n\
-         f 9 12 11 10\nf 13 14 15 16\n\
+         {wall_faces}\
          usemtl lamp\nf 17 18 19 20\n",
-        a = -h,
-        b = h
-    );
-    write(d.path(), "rooms.obj", &obj);
-    write(d.path(), "scene.toml", "[[geometry]]\nobj = \"rooms.obj\"\n[bake]\nsurfel_count = 20000\n");
+            a = -h,
+            b = h
+        );
+        write(d.path(), "rooms.obj", &obj);
+        write(d.path(), "scene.toml", "[[geometry]]\nobj = \"rooms.obj\"\n[bake]\nsurfel_count = 20000\n");
+        d
+    };
     let shot = |eye: &str, target: &str| {
         format!(
             "[[shot]]\nname = \"view\"\neye = {eye}\ntarget = {target}\nfov = 80\nwidth = 24\nheight = 24\nspp = 2\n"
         )
     };
-    let lit = bake_and_gather(d.path(), &shot("[-1.8, 1.0, 0.0]", "[-0.2, 0.3, 0.0]"), &[]);
-    let lit_mean = mean(lit.channel("beauty.G").unwrap());
-    for extra in [&[][..], &["--per-receiver"][..]] {
-        let dark = bake_and_gather(d.path(), &shot("[1.8, 1.0, 0.0]", "[0.2, 0.3, 0.0]"), extra);
-        let leak = mean(dark.channel("beauty.G").unwrap()) / lit_mean;
-        let direct = mean(dark.channel("direct.G").unwrap()) / lit_mean;
-        eprintln!("thin wall {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
-        assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
-        assert_eq!(direct, 0.0, "direct light through the wall");
-        assert!(leak < 1e-2, "light leaks through the wall: {leak:.2e} of the lit room");
+    // The sheets' fronts facing each other (each room sees the wall from behind), then
+    // facing out (each room sees its own sheet's front).
+    let facing_out = rooms("f 9 10 11 12\nf 13 16 15 14\n");
+    let d = rooms("f 9 12 11 10\nf 13 14 15 16\n");
+    for (sheets, dir) in [("facing each other", d.path()), ("facing out", facing_out.path())] {
+        let lit = bake_and_gather(dir, &shot("[-1.8, 1.0, 0.0]", "[-0.2, 0.3, 0.0]"), &[]);
+        let lit_mean = mean(lit.channel("beauty.G").unwrap());
+        for extra in [&[][..], &["--per-receiver"][..]] {
+            let dark = bake_and_gather(dir, &shot("[1.8, 1.0, 0.0]", "[0.2, 0.3, 0.0]"), extra);
+            let leak = mean(dark.channel("beauty.G").unwrap()) / lit_mean;
+            let direct = mean(dark.channel("direct.G").unwrap()) / lit_mean;
+            eprintln!("thin wall, sheets {sheets} {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
+            assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
+            assert_eq!(direct, 0.0, "sheets {sheets}: direct light through the wall");
+            assert!(leak < 1e-2, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
+        }
     }
     // What a dark-room floor receiver gathers, beside ray casting, which finds it unlit:
     // a leak with no ratio (dividing by the smallest float printed a 37-digit one).
