@@ -361,6 +361,14 @@ fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     assert!(r.stderr.contains("--max-solid-angel"), "{}", r.stderr);
     let r = run("gather", &["out", "--shots", "scene/shots.toml", "--microbuffer", "3;4"], d.path());
     assert_clean_failure(&r, "--microbuffer", "expected X,Y");
+    // A spacing that is no power of two up to a tile is refused with the list the help
+    // shows, both from InterpolationSpacing::choices().
+    let choices = pbgi::render::InterpolationSpacing::choices();
+    let r = run("gather", &["out", "--shots", "scene/shots.toml", "--interpolation-spacing", "3"], d.path());
+    assert_ne!(r.status, 0);
+    assert!(r.stderr.contains(&format!("not one of {choices}")), "{}", r.stderr);
+    let help = run("gather", &["--help"], d.path());
+    assert!(help.stdout.contains(&format!("refined by halves ({choices})")), "{}", help.stdout);
     // A tree baked from another scene (more surfels) is refused by fingerprint.
     std::fs::create_dir_all(d.path().join("other")).unwrap();
     write(

@@ -63,9 +63,12 @@ struct Args {
     /// Gather every receiver, interpolating none.
     #[arg(long)]
     no_interpolation: bool,
-    /// Pixel spacing of the receivers interpolation gathers first, refined by halves
-    /// (2, 4, 8 or 16). Larger is faster where light is smooth.
-    #[arg(long, value_name = "N", default_value_t = InterpolationSpacing::DEFAULT)]
+    // The help lists the spacings from `InterpolationSpacing::choices()`, which follows
+    // the tile size, rather than a literal.
+    #[arg(long, value_name = "N", default_value_t = InterpolationSpacing::DEFAULT, help = format!(
+        "Pixel spacing of the receivers interpolation gathers first, refined by halves ({}). Larger is faster where light is smooth",
+        InterpolationSpacing::choices()
+    ))]
     interpolation_spacing: InterpolationSpacing,
     /// Samples per pixel (overrides the shot's spp).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65536))]
