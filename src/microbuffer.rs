@@ -48,9 +48,11 @@
 //! It needs the second surface to have arrived first: traversal goes near to far, so
 //! the wall usually comes before the floor beyond it, but not always (nor does a
 //! factorized far field, splatted apart). The Cornell box's error stayed 1.83 % (1.72 %
-//! per receiver, from 1.74 %); Sponza's audit kept its light at the defaults (0.916 of
-//! ray casting's, from 0.915) and came closer per receiver (median ratio 0.921, from
-//! 0.914), but lost 0.4 % at R 32, σ 0.02 (0.923, from 0.927).
+//! gathering every receiver alone, from 1.74 %); Sponza's audit kept its light at the
+//! defaults (0.916 of ray casting's, from 0.915), its receivers' ratios closer to 1
+//! (median 0.921, from 0.914), but lost 0.4 % at R 32, σ 0.02 (0.923, from 0.927) and
+//! 0.7 % with 4 M surfels there (0.943, from 0.950); against the path tracer Sponza
+//! moved from 9.48 to 9.52 % per pixel.
 //!
 //! Compositing front to back, a layer behind shows through the open share 1 − min(o, 1)
 //! of those in front as what it is suggests ([`Microbuffer::composite`]): a far side
@@ -214,8 +216,8 @@ impl Layout {
 
 /// One texel's layers: the nearest surface (depth, radiance sum S₁ with exact coverage
 /// c₁, enlarged coverage o₁), the second-nearest (the same, 0 coverage: none yet), and
-/// the rest (energy E_b and coverage c_b). A splat reads and writes one cache line (and,
-/// where a second surface is there, reads that surface's plane beside it).
+/// the rest (energy E_b and coverage c_b). A splat reads and writes one cache line, and
+/// reads the planes of the texel's surfaces beside it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(64))]
 pub struct Texel {
@@ -1022,6 +1024,26 @@ mod tests {
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 0.03, sub(0.3), Rgb::ZERO, &floor(0.03));
         mb.splat_square(&l, dir, 0.05, sub(0.5), Rgb::ZERO, &close);
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
+        assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // A splat nearer than the front is the new front, whatever plane it lies past
+        // (its centre beyond the wall, its depth 0.5): all its light is seen.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
+        mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &wall);
+        let past = SplatSurface { point: dir * 2.0, normal: -dir, tolerance: 0.01 };
+        mb.splat_square(&l, dir, 0.5, sub(1.0), Rgb::ONE, &past);
+        assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // A receiver within tolerance of the second surface's plane (a sheet seen
+        // edge-on, 0.005 off it): which side it is on is rounding, so the floor beyond
+        // joins the near floor as before.
+        let w = floor_normal.cross(dir).normalize();
+        let sheet_normal = (1.5 * w - 0.3 * dir).normalize();
+        let sheet =
+            SplatSurface { point: 1.5 * dir + 0.3 * w - 0.005 * sheet_normal, normal: sheet_normal, tolerance: 0.01 };
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
+        mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &sheet);
         mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
         assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
     }

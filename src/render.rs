@@ -418,7 +418,8 @@ fn on_same_surface(g: &ReceiverPoint, position: Vec3, normal: Vec3, reach: f32) 
 pub const INTERPOLATED_MAX_RECEIVERS: usize = 8;
 
 /// Pixel spacing of the receivers interpolated gathering does first: a power of two
-/// from 2 to a tile's width (2, 4, 8 or 16), so that every refinement pass halves it.
+/// from 2 to a tile's width (2, 4, 8 or 16 while a tile is 16 wide; [`InterpolationSpacing::choices`]),
+/// so that every refinement pass halves it.
 /// Checked when made, so that a render never meets a spacing it cannot refine.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct InterpolationSpacing(u32);

@@ -365,9 +365,9 @@ fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     // shows, both from InterpolationSpacing::choices().
     let choices = pbgi::render::InterpolationSpacing::choices();
     let r = run("gather", &["out", "--shots", "scene/shots.toml", "--interpolation-spacing", "3"], d.path());
-    assert_ne!(r.status, 0);
-    assert!(r.stderr.contains(&format!("not one of {choices}")), "{}", r.stderr);
+    assert_clean_failure(&r, "--interpolation-spacing", &format!("not one of {choices}"));
     let help = run("gather", &["--help"], d.path());
+    assert_eq!(help.status, 0, "{}", help.stderr);
     assert!(help.stdout.contains(&format!("refined by halves ({choices})")), "{}", help.stdout);
     // A tree baked from another scene (more surfels) is refused by fingerprint.
     std::fs::create_dir_all(d.path().join("other")).unwrap();
