@@ -549,9 +549,9 @@ impl Microbuffer {
     /// beyond; Sponza's audit at R 32 lost 1 % of its light that way). A cluster's
     /// tolerance is its thickness, smaller than its size, so the test keeps its plane:
     /// it is splatted only where it is small, and flat where its plane matters. And not
-    /// when the receiver lies on that plane, where its side of it is rounding. Even a splat that
-    /// the bend test would put on the second surface's smooth continuation goes behind:
-    /// keeping those on the second layer made the Cornell box darker.
+    /// when the receiver lies on that plane, where its side of it is rounding. Even a
+    /// splat that the bend test would put on the second surface's smooth continuation
+    /// goes behind: keeping those on the second layer made the Cornell box darker.
     #[inline]
     fn beyond_second(&self, t: usize, s: &SplatSurface) -> bool {
         if self.texels[t].occlusion2 == 0.0 {
@@ -595,10 +595,7 @@ impl Microbuffer {
             // Behind the second surface's plane: the nearest surface's plane continuing
             // behind a thin wall, or the floor behind a box, is not that surface seen
             // again; it lies behind both, seen through what they leave open.
-            if !is_far_side(surface, l) {
-                self.texels[t].behind += a * l;
-                self.texels[t].behind_cover += a;
-            }
+            self.add_behind(t, a, l, surface);
             return;
         }
         if same_surface(&self.front[t], surface) {
@@ -634,15 +631,20 @@ impl Microbuffer {
             self.demote_second(t);
             self.set_second(t, a, o, l, z, surface);
         } else {
-            // Beyond both: seen through what they leave open, in the end. Exact
-            // coverages, so that a surface behind adds up to its energy. But not a far
-            // side (turned away, black): it lies inside its solid's outline, behind the
-            // near side, so it hides nothing there that the near side does not; counted
-            // in the rest, it took the floor's share around every box in Sponza (the
-            // atrium's indirect light came out 3.3 % darker, 0.8 points more error).
-            if is_far_side(surface, l) {
-                return;
-            }
+            // Beyond both: seen through what they leave open, in the end.
+            self.add_behind(t, a, l, surface);
+        }
+    }
+
+    /// Adds a splat to texel `t`'s rest, behind both layers, with its exact coverage `a`
+    /// (so that a surface behind adds up to its energy). But not a far side (turned
+    /// away, black): it lies inside its solid's outline, behind the near side, so it
+    /// hides nothing there that the near side does not; counted in the rest, it took the
+    /// floor's share around every box in Sponza (the atrium's indirect light came out
+    /// 3.3 % darker, 0.8 points more error).
+    #[inline]
+    fn add_behind(&mut self, t: usize, a: f32, l: Rgb, surface: &SplatSurface) {
+        if !is_far_side(surface, l) {
             self.texels[t].behind += a * l;
             self.texels[t].behind_cover += a;
         }

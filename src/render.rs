@@ -418,8 +418,8 @@ fn on_same_surface(g: &ReceiverPoint, position: Vec3, normal: Vec3, reach: f32) 
 pub const INTERPOLATED_MAX_RECEIVERS: usize = 8;
 
 /// Pixel spacing of the receivers interpolated gathering does first: a power of two
-/// from 2 to a tile's width (2, 4, 8 or 16 while a tile is 16 wide; [`InterpolationSpacing::choices`]),
-/// so that every refinement pass halves it.
+/// from 2 to a tile's width (2, 4, 8 or 16 while a tile is 16 wide:
+/// [`InterpolationSpacing::choices`]), so that every refinement pass halves it.
 /// Checked when made, so that a render never meets a spacing it cannot refine.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct InterpolationSpacing(u32);
@@ -705,16 +705,21 @@ pub struct AuditSample {
     pub ray_cast: Rgb,
 }
 
-/// The pixels containing the cell centres of an `n`×`n` grid over `camera`'s image, row
-/// by row, each pixel once: an image narrower or lower than `n` pixels gets one column or
-/// row per pixel instead (a finer grid would repeat pixels).
+/// Columns and rows of the grid [`audit_pixels`] takes for `n` over `camera`'s image:
+/// `n` each way, but no more than the image has pixels (a finer grid would repeat them).
+pub fn audit_grid(camera: &Camera, n: u32) -> (u32, u32) {
+    (n.min(camera.width).max(1), n.min(camera.height).max(1))
+}
+
+/// The pixels containing the cell centres of the [`audit_grid`] over `camera`'s image,
+/// row by row, each pixel once: an image narrower or lower than `n` pixels gets one
+/// column or row per pixel.
 pub fn audit_pixels(camera: &Camera, n: u32) -> Vec<(u32, u32)> {
-    let cells = |size: u32| {
-        let k = n.min(size).max(1);
-        // (2i + 1)·size / 2k rises by size/k ≥ 1 per cell: no pixel twice.
-        (0..k).map(move |i| ((2 * u64::from(i) + 1) * u64::from(size) / (2 * u64::from(k))) as u32)
-    };
-    cells(camera.height).flat_map(|y| cells(camera.width).map(move |x| (x, y))).collect()
+    let (columns, rows) = audit_grid(camera, n);
+    // (2i + 1)·size / 2k rises by size/k ≥ 1 per cell: no pixel twice.
+    let cells =
+        |k: u32, size: u32| (0..k).map(move |i| ((2 * u64::from(i) + 1) * u64::from(size) / (2 * u64::from(k))) as u32);
+    cells(rows, camera.height).flat_map(|y| cells(columns, camera.width).map(move |x| (x, y))).collect()
 }
 
 /// Gathering checked against ray casting over a shot: for each pixel of `pixels`, the

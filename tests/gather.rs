@@ -254,7 +254,9 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
                 .unwrap();
         (json, r)
     };
-    let level = |v: &serde_json::Value| v.as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).sum::<f64>() / 3.0;
+    let rgb =
+        |v: &serde_json::Value| -> Vec<f64> { v.as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect() };
+    let level = |v: &serde_json::Value| rgb(v).iter().sum::<f64>() / 3.0;
     let (one, r) = audit("scene/shots.toml", "small", "4", "1");
     assert!(r.stdout.contains("small audit, 12 receivers at 4x4 pixels"), "{}", r.stdout);
     assert!(r.stdout.contains("gathered / ray-cast irradiance") && r.stdout.contains("small.audit.json"));
@@ -269,7 +271,7 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
     assert_eq!(pixels, expected, "row by row");
     for s in samples {
         for key in ["gathered", "ray_cast"] {
-            let c: Vec<f64> = s[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let c = rgb(&s[key]);
             assert!(c.len() == 3 && c.iter().all(|v| v.is_finite() && *v > 0.0), "{key} {c:?}");
         }
     }
@@ -293,7 +295,7 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
     };
     for (key, field) in [("gathered irradiance ", "gathered"), ("ray-cast ", "ray_cast")] {
         // Printed to 4 decimals: within 5e-5 per channel.
-        let json: Vec<f64> = sample[field].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let json = rgb(&sample[field]);
         let close = printed(key).iter().zip(&json).all(|(p, j)| (p - j).abs() < 6e-5);
         assert!(close, "{key}: {:?} against {json:?}", printed(key));
     }

@@ -326,24 +326,24 @@ fn write_audit(
             pixels.len()
         ));
     }
+    // Each receiver's gathered and ray-cast irradiance as one level (the channels' mean).
     let level = |c: glam::Vec3| f64::from(c.element_sum()) / 3.0;
-    let (gathered, ray_cast): (f64, f64) =
-        samples.iter().fold((0.0, 0.0), |(g, r), s| (g + level(s.gathered), r + level(s.ray_cast)));
+    let levels: Vec<(&render::AuditSample, f64, f64)> =
+        samples.iter().map(|s| (s, level(s.gathered), level(s.ray_cast))).collect();
+    let (gathered, ray_cast): (f64, f64) = levels.iter().fold((0.0, 0.0), |(g, r), &(_, sg, sr)| (g + sg, r + sr));
     let ratio_of_sums = (ray_cast > 0.0).then(|| gathered / ray_cast);
     // Per-receiver ratios where ray casting finds light; a dark receiver has none.
-    let mut ratios: Vec<f64> =
-        samples.iter().filter(|s| level(s.ray_cast) > 0.0).map(|s| level(s.gathered) / level(s.ray_cast)).collect();
+    let mut ratios: Vec<f64> = levels.iter().filter(|l| l.2 > 0.0).map(|&(_, g, r)| g / r).collect();
     ratios.sort_by(f64::total_cmp);
     let quantile = |q: f64| ratios.get((q * (ratios.len().max(1) - 1) as f64).round() as usize).copied();
     let (median, p10, p90) = (quantile(0.5), quantile(0.1), quantile(0.9));
-    let mut missing: Vec<&render::AuditSample> =
-        samples.iter().filter(|s| level(s.ray_cast) > level(s.gathered)).collect();
-    missing.sort_by(|a, b| (level(b.ray_cast) - level(b.gathered)).total_cmp(&(level(a.ray_cast) - level(a.gathered))));
+    let mut missing: Vec<&(&render::AuditSample, f64, f64)> = levels.iter().filter(|l| l.2 > l.1).collect();
+    missing.sort_by(|a, b| (b.2 - b.1).total_cmp(&(a.2 - a.1)));
     let rgb = |c: glam::Vec3| [c.x, c.y, c.z];
-    let columns = pixels.iter().filter(|p| p.1 == pixels[0].1).count();
+    let (columns, rows) = render::audit_grid(camera, n);
     let report = json!({
         "shot": shot,
-        "grid": [columns, pixels.len() / columns.max(1)],
+        "grid": [columns, rows],
         "receivers": samples.len(),
         "unlit_receivers": samples.len() - ratios.len(),
         "parameters": gather_parameters(params),
@@ -359,18 +359,15 @@ fn write_audit(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
     cli::write_text_atomic(&path, &serde_json::to_string_pretty(&report)?)?;
     let ratio = |r: Option<f64>| r.map_or_else(|| "n/a".to_owned(), |r| format!("{r:.3}"));
-    let worst: Vec<String> = missing
-        .iter()
-        .take(3)
-        .map(|s| format!("{},{} ({:.3} of {:.3})", s.pixel.0, s.pixel.1, level(s.gathered), level(s.ray_cast)))
-        .collect();
+    let worst: Vec<String> =
+        missing.iter().take(3).map(|&&(s, g, r)| format!("{},{} ({g:.3} of {r:.3})", s.pixel.0, s.pixel.1)).collect();
     let missing_text = if worst.is_empty() {
         "no pixel missing light".to_owned()
     } else {
         format!("most missing at {}", worst.join(", "))
     };
     // Receivers ray casting finds unlit have no ratio; what they gather is a leak.
-    let unlit: Vec<f64> = samples.iter().filter(|s| level(s.ray_cast) <= 0.0).map(|s| level(s.gathered)).collect();
+    let unlit: Vec<f64> = levels.iter().filter(|l| l.2 <= 0.0).map(|l| l.1).collect();
     let unlit_text = match unlit.len() {
         0 => String::new(),
         k => format!(
@@ -382,7 +379,7 @@ fn write_audit(
         "{shot} audit, {} receivers at {columns}x{} pixels in {seconds:.1} s: gathered / ray-cast irradiance {} \
          (sums), median {}, 10th to 90th percentile {} to {}; {missing_text}{unlit_text} -> {}",
         samples.len(),
-        pixels.len() / columns.max(1),
+        rows,
         ratio(ratio_of_sums),
         ratio(median),
         ratio(p10),
