@@ -290,6 +290,27 @@ impl<'a> RayCaster<'a> {
         best
     }
 
+    /// [`Self::closest_hit`] with no bound, found faster where triangle `hint` (the
+    /// previous ray's hit, for a run of alike rays) lies on the ray: the traversal is then
+    /// bounded just past the hint's hit, and prunes what lies beyond it. The answer is the
+    /// unbounded one, ties included: a node it prunes is entered past the bound, and so
+    /// holds no hit as near as the hint's.
+    pub fn closest_hit_hinted(&self, origin: Vec3, dir: Vec3, hint: Option<u32>) -> Option<Hit> {
+        let hinted = hint.and_then(|id| {
+            let v = self.tris.positions.get(id as usize)?;
+            let (t, bary) = intersect(origin, &Shear::new(dir), v, 0.0, f32::INFINITY)?;
+            (!self.cut_away(id as usize, bary)).then_some(t)
+        });
+        match hinted {
+            // The relative margin is far above the rounding of a box entry against a
+            // triangle's own distance; the hint's hit itself lies inside the bound.
+            Some(t) => self
+                .closest_hit(origin, dir, (t * (1.0 + 1e-4)).max(t + f32::MIN_POSITIVE))
+                .or_else(|| self.closest_hit(origin, dir, f32::INFINITY)),
+            None => self.closest_hit(origin, dir, f32::INFINITY),
+        }
+    }
+
     /// The closest hit as a surface to shade: position, normals facing the incoming ray.
     pub fn surface_hit(&self, origin: Vec3, dir: Vec3) -> Option<SurfaceHit> {
         let hit = self.closest_hit(origin, dir, f32::INFINITY)?;

@@ -42,6 +42,9 @@ use crate::triangle;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
+/// Surfels per run of the buried test, which share a hint from probe to probe.
+const BURIED_RUN: usize = 256;
+
 /// Upper limit on the surfel count (indices are `u32` downstream).
 pub const MAX_SURFELS: u64 = 500_000_000;
 
@@ -233,6 +236,16 @@ fn looks_inside(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, d: Vec3
         .is_some_and(|hit| !hit.front && !materials.get(hit.material as usize).is_some_and(|m| m.two_sided))
 }
 
+/// Whether a ray along `d` that first meets `triangle` meets the back of a one-sided
+/// face: [`looks_inside`]'s verdict on its hit.
+fn looks_back(caster: &RayCaster<'_>, materials: &[Material], triangle: u32, d: Vec3) -> bool {
+    let tris = caster.triangles();
+    let v = &tris.positions[triangle as usize];
+    // As `surface_hit` decides `front` (a degenerate triangle counts as facing the ray).
+    let front = triangle::geometric_normal(v).is_none_or(|g| g.dot(d) < 0.0);
+    !front && !materials.get(tris.material[triangle as usize] as usize).is_some_and(|m| m.two_sided)
+}
+
 /// Whether a surfel at `p` on a face of normal `n` lies inside a closed solid (the floor
 /// under a box sunk into it): every probe, along `n` and in two rings of eight at 45°
 /// and 80° from it, meets the back of a one-sided face first. Such a surfel is never
@@ -241,11 +254,16 @@ fn looks_inside(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, d: Vec3
 /// floor). All must agree, so that a face with its winding flipped (a canopy facing up
 /// over the floor), or a gap in a wall, does not cost the surface in front of it its
 /// surfels: a hole lets light through, a surfel too many only dims a little.
-fn buried(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, n: Vec3) -> bool {
+///
+/// `hint` carries the triangle the last normal probe met, from surfel to surfel of a run
+/// (neighbours on one face mostly meet the same one): the probe is then a bounded search.
+fn buried(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, n: Vec3, hint: &mut Option<u32>) -> bool {
     let (t, b) = crate::sampling::orthonormal_basis(n);
     let inside = |d: Vec3| looks_inside(caster, materials, p, d);
     // The normal first (it settles almost every surfel), then rings at 45° and 80°.
-    inside(n)
+    let along_normal = caster.closest_hit_hinted(crate::raycast::offset_ray_origin(p, n), n, *hint);
+    *hint = along_normal.map(|h| h.triangle);
+    along_normal.is_some_and(|h| looks_back(caster, materials, h.triangle, n))
         && [(45f32, 0f32), (80.0, 22.5)].into_iter().all(|(polar, turn)| {
             let (sin, cos) = polar.to_radians().sin_cos();
             (0..8).all(|k| {
@@ -485,12 +503,21 @@ pub fn surfelize(
     let kept: Vec<u32> = match caster {
         Some(c) => {
             progress.phase("buried", kept.len() as u64);
-            kept.into_par_iter()
-                .filter(|&s| {
-                    // A two-sided face is seen from its back as well.
-                    let ti = sorted_triangles[s as usize] as usize;
-                    materials[tris.material[ti] as usize].two_sided
-                        || !buried(c, materials, sorted_positions[s as usize], geometric[ti])
+            // Runs of a fixed length, each with its own hint from its start, so that
+            // the work (never the answer) depends on where the runs begin.
+            let (sorted_triangles, sorted_positions, geometric) = (&sorted_triangles, &sorted_positions, &geometric);
+            kept.par_chunks(BURIED_RUN)
+                .flat_map_iter(|run| {
+                    let mut hint = None;
+                    run.iter()
+                        .copied()
+                        .filter(move |&s| {
+                            // A two-sided face is seen from its back as well.
+                            let ti = sorted_triangles[s as usize] as usize;
+                            materials[tris.material[ti] as usize].two_sided
+                                || !buried(c, materials, sorted_positions[s as usize], geometric[ti], &mut hint)
+                        })
+                        .collect::<Vec<u32>>()
                 })
                 .collect()
         }
