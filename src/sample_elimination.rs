@@ -188,6 +188,7 @@ struct TileWork {
     occupied: Vec<usize>,
     pos: Vec<Vec3>,
     nrm: Vec<Vec3>,
+    /// Pairs in reach of each other, with their squared distance.
     pairs: Vec<(u32, u32, f32)>,
     nbr_start: Vec<u32>,
     fill: Vec<u32>,
@@ -361,20 +362,30 @@ impl TileWork {
             x4 * x4
         };
         let (pos, nrm, pairs) = (&self.pos, &self.nrm, &mut self.pairs);
-        pairs.clear();
-        let mut test = |a: u32, b: u32| {
-            let d2 = pos[a as usize].distance_squared(pos[b as usize]);
-            if d2 < r2 && nrm[a as usize].dot(nrm[b as usize]) >= cos {
-                pairs.push((a, b, weight(d2)));
+        // Every tested pair is written and the count advanced by the test's outcome, so
+        // the loop has no branch to mispredict (a third of the tests pass, at random).
+        // `pairs` is kept long enough for every test of the next cell pair.
+        let mut found = 0usize;
+        let room = |pairs: &mut Vec<(u32, u32, f32)>, found: usize, tests: u32| {
+            let needed = found + tests as usize;
+            if pairs.len() < needed {
+                pairs.resize(needed.max(2 * pairs.len()), (0, 0, 0.0));
             }
+        };
+        let test = |pairs: &mut [(u32, u32, f32)], found: &mut usize, a: u32, b: u32| {
+            let d2 = pos[a as usize].distance_squared(pos[b as usize]);
+            let pass = (d2 < r2) & (nrm[a as usize].dot(nrm[b as usize]) >= cos);
+            pairs[*found] = (a, b, d2);
+            *found += usize::from(pass);
         };
         for &s in &self.occupied {
             let s = s as u32;
             let (lx, ly, lz) = (s % BLOCK, (s / BLOCK) % BLOCK, s / (BLOCK * BLOCK));
             let (a0, a1) = self.slots[s as usize];
+            room(pairs, found, (a1 - a0) * (a1 - a0) / 2);
             for a in a0..a1 {
                 for b in a + 1..a1 {
-                    test(a, b);
+                    test(pairs, &mut found, a, b);
                 }
             }
             for (dx, dy, dz) in FORWARD {
@@ -386,13 +397,15 @@ impl TileWork {
                 if (b0, b1) == UNRESOLVED {
                     continue;
                 }
+                room(pairs, found, (a1 - a0) * (b1 - b0));
                 for a in a0..a1 {
                     for b in b0..b1 {
-                        test(a, b);
+                        test(pairs, &mut found, a, b);
                     }
                 }
             }
         }
+        pairs.truncate(found);
         // Both directions of every pair into per-participant lists (counting sort).
         self.nbr_start.clear();
         self.nbr_start.resize(total + 1, 0);
@@ -409,7 +422,8 @@ impl TileWork {
         self.nbrs.resize(2 * pairs.len(), (0, 0.0));
         self.weight.clear();
         self.weight.resize(total, 0.0);
-        for &(a, b, wt) in pairs.iter() {
+        for &(a, b, d2) in pairs.iter() {
+            let wt = weight(d2);
             let (a, b) = (a as usize, b as usize);
             self.nbrs[self.fill[a] as usize] = (b as u32, wt);
             self.fill[a] += 1;
