@@ -3,16 +3,16 @@
 //!
 //! Level l + 1 halves level l in each direction (rounding up; an odd last column or row
 //! pairs with the first, as the texture repeats) by the mean of 2×2 texels, taken in
-//! *linear* colour and encoded back to sRGB (averaging the sRGB codes would darken every
-//! edge); alpha is averaged as it is. A footprint covering T texels of the base covers
+//! *linear* colour (averaging the sRGB codes would darken every edge) and kept there as
+//! f32 ([`Level`]); alpha is averaged as it is. A footprint covering T texels of the base covers
 //! T/4^l of level l, so its mean over the disk can be taken at the level where it covers
 //! 4–16 texels from [`FOOTPRINT_SAMPLES`] bilinear lookups, instead of up to 64 lookups
 //! scattered over the base: a quarter of the reads, all of them from a small, cached
 //! level, and every base texel under the disk counted (64 points over a footprint of
 //! thousands of texels read only 64 of them).
 
-use crate::texture::{Sample, Texel, Texture, TextureImage, linear_to_srgb8, srgb_to_linear};
-use glam::Vec2;
+use crate::texture::{FOOTPRINT_DISK, Sample, Texture, srgb_to_linear, wrapped_floor};
+use glam::{Vec2, Vec4};
 
 /// Lookups a footprint average takes at its pyramid level.
 pub const FOOTPRINT_SAMPLES: usize = 16;
@@ -21,41 +21,93 @@ pub const FOOTPRINT_SAMPLES: usize = 16;
 /// least a quarter of it).
 pub const LEVEL_FOOTPRINT_TEXELS: f32 = 16.0;
 
+/// One level above the base, in linear colour: (r, g, b, alpha) as f32, rows from the
+/// top as in [`Texture`]. Kept unquantised, so that a lookup reads four texels with no
+/// decoding (the 8-bit levels this replaced spent most of surfelize's texture time in
+/// the sRGB table), and the levels' means carry no rounding from level to level.
+#[derive(Clone, Debug, Default)]
+pub struct Level {
+    pub width: u32,
+    pub height: u32,
+    pub texels: Vec<Vec4>,
+}
+
+impl Level {
+    /// Texel at column `x` of row `row` (from the top).
+    pub fn at(&self, x: u32, row: u32) -> Vec4 {
+        self.texels[(row * self.width + x) as usize]
+    }
+
+    /// Texels of this level that the disk with radii images `du`, `dv` covers (as
+    /// [`Texture::footprint_texels`]).
+    #[inline]
+    fn footprint_texels(&self, du: Vec2, dv: Vec2) -> f32 {
+        let scale = Vec2::new(self.width as f32, self.height as f32);
+        let (a, b) = (du * scale, dv * scale);
+        std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs()
+    }
+
+    /// Bilinear lookup at `uv`, wrapping, v up: [`Texture::bilinear`]'s addressing.
+    #[inline]
+    fn bilinear(&self, uv: Vec2) -> Vec4 {
+        let x = uv.x * self.width as f32 - 0.5;
+        let y = uv.y * self.height as f32 - 0.5;
+        if !(x.is_finite() && y.is_finite()) {
+            return self.at(0, self.height - 1);
+        }
+        let ((x0, tx), (y0, ty)) = (wrapped_floor(x, self.width), wrapped_floor(y, self.height));
+        let x1 = if x0 + 1 == self.width { 0 } else { x0 + 1 };
+        let y1 = if y0 + 1 == self.height { 0 } else { y0 + 1 };
+        let (r0, r1) = (self.height - 1 - y0, self.height - 1 - y1);
+        let lower = self.at(x0, r0).lerp(self.at(x1, r0), tx);
+        let upper = self.at(x0, r1).lerp(self.at(x1, r1), tx);
+        lower.lerp(upper, ty)
+    }
+
+    /// The disk's mean from its first `n` stratified points, each a bilinear lookup (as
+    /// [`Texture::disk_average_bilinear`]).
+    fn disk_average(&self, uv: Vec2, du: Vec2, dv: Vec2, n: usize) -> Sample {
+        let points = &FOOTPRINT_DISK[..n.clamp(1, FOOTPRINT_DISK.len())];
+        let sum: Vec4 = points.iter().map(|d| self.bilinear(uv + d.x * du + d.y * dv)).sum();
+        let mean = sum / points.len() as f32;
+        Sample { colour: mean.truncate(), alpha: mean.w }
+    }
+}
+
 /// The levels above a texture's base, each half the size of the one below, down to 1×1.
 #[derive(Clone, Debug, Default)]
 pub struct MipPyramid {
-    levels: Vec<TextureImage>,
+    levels: Vec<Level>,
 }
 
-/// Level `src` halved: each texel the linear mean of a 2×2 block (wrapping at odd edges).
-fn halve(src: Texture<'_>) -> TextureImage {
-    let (w, h) = (src.width, src.height);
-    let (hw, hh) = (w.div_ceil(2), h.div_ceil(2));
-    let at = |x: u32, row: u32| src.texels[(row * w + x) as usize];
+/// A level of `width × height` texels (`at(x, row)`) halved: each texel the mean of a
+/// 2×2 block (wrapping at odd edges).
+fn halve(width: u32, height: u32, at: impl Fn(u32, u32) -> Vec4) -> Level {
+    let (hw, hh) = (width.div_ceil(2), height.div_ceil(2));
     let mut texels = Vec::with_capacity((hw * hh) as usize);
     for row in 0..hh {
-        let (r0, r1) = (2 * row, (2 * row + 1) % h);
+        let (r0, r1) = (2 * row, (2 * row + 1) % height);
         for x in 0..hw {
-            let (x0, x1) = (2 * x, (2 * x + 1) % w);
-            let block = [at(x0, r0), at(x1, r0), at(x0, r1), at(x1, r1)];
-            let mean = |c: usize| block.iter().map(|t| srgb_to_linear(t[c])).sum::<f32>() / 4.0;
-            let alpha = block.iter().map(|t| u32::from(t[3])).sum::<u32>();
-            let texel: Texel =
-                [linear_to_srgb8(mean(0)), linear_to_srgb8(mean(1)), linear_to_srgb8(mean(2)), ((alpha + 2) / 4) as u8];
-            texels.push(texel);
+            let (x0, x1) = (2 * x, (2 * x + 1) % width);
+            texels.push(0.25 * (at(x0, r0) + at(x1, r0) + at(x0, r1) + at(x1, r1)));
         }
     }
-    TextureImage { name: String::new(), width: hw, height: hh, texels }
+    Level { width: hw, height: hh, texels }
 }
 
 impl MipPyramid {
     /// The pyramid over `base`, down to a single texel.
     pub fn new(base: &Texture<'_>) -> Self {
-        let mut levels: Vec<TextureImage> = Vec::new();
-        let (mut w, mut h) = (base.width, base.height);
-        while w > 1 || h > 1 {
-            let next = halve(levels.last().map_or(*base, TextureImage::view));
-            (w, h) = (next.width, next.height);
+        let mut levels: Vec<Level> = Vec::new();
+        if base.width > 1 || base.height > 1 {
+            let linear = |x: u32, row: u32| {
+                let t = base.texels[(row * base.width + x) as usize];
+                Vec4::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]), f32::from(t[3]) / 255.0)
+            };
+            levels.push(halve(base.width, base.height, linear));
+        }
+        while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
+            let next = halve(last.width, last.height, |x, row| last.at(x, row));
             levels.push(next);
         }
         MipPyramid { levels }
@@ -71,8 +123,8 @@ impl MipPyramid {
     }
 
     /// Level `l` (1 = half the base), if the pyramid reaches it.
-    pub fn level(&self, l: usize) -> Option<Texture<'_>> {
-        l.checked_sub(1).and_then(|k| self.levels.get(k)).map(TextureImage::view)
+    pub fn level(&self, l: usize) -> Option<&Level> {
+        l.checked_sub(1).and_then(|k| self.levels.get(k))
     }
 
     /// The mean of `base` (the texture this pyramid was built over) over the disk
@@ -83,37 +135,93 @@ impl MipPyramid {
     /// 1), from [`FOOTPRINT_SAMPLES`] bilinear lookups.
     pub fn disk_average(&self, base: &Texture<'_>, uv: Vec2, du: Vec2, dv: Vec2) -> Sample {
         let texels = base.footprint_texels(du, dv);
-        if !(texels >= LEVEL_FOOTPRINT_TEXELS && texels.is_finite()) || self.levels.is_empty() {
+        let Some(top) = self.levels.last() else { return base.disk_average(uv, du, dv) };
+        if !(texels >= LEVEL_FOOTPRINT_TEXELS && texels.is_finite()) {
             return base.disk_average(uv, du, dv);
         }
-        let level = self
-            .levels
-            .iter()
-            .map(TextureImage::view)
-            .find(|l| l.footprint_texels(du, dv) < LEVEL_FOOTPRINT_TEXELS)
-            .unwrap_or_else(|| self.levels[self.levels.len() - 1].view());
-        level.disk_average_bilinear(uv, du, dv, FOOTPRINT_SAMPLES)
+        let level = self.levels.iter().find(|l| l.footprint_texels(du, dv) < LEVEL_FOOTPRINT_TEXELS).unwrap_or(top);
+        level.disk_average(uv, du, dv, FOOTPRINT_SAMPLES)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::texture::TextureImage;
 
     #[test]
     fn levels_halve_down_to_one_texel_and_average_in_linear_colour() {
-        // Black and white columns: the mean is linear ½, sRGB code 188, not the code 128
-        // that averaging codes would give.
+        // Black and white columns: the mean is linear ½ (sRGB code 188), not the code 128
+        // that averaging codes would give; alpha averages as it is.
         let img = TextureImage::from_fn("t", 6, 3, |x, _| if x % 2 == 0 { [255, 255, 255, 255] } else { [0, 0, 0, 0] });
         let p = MipPyramid::new(&img.view());
         let sizes: Vec<(u32, u32)> = (1..=p.len()).map(|l| p.level(l).map(|t| (t.width, t.height)).unwrap()).collect();
         assert_eq!(sizes, [(3, 2), (2, 1), (1, 1)]);
         let first = p.level(1).unwrap();
-        assert!(first.texels.iter().all(|t| t[0] == 188 && t[3] == 128), "{:?}", first.texels);
+        assert!(first.texels.iter().all(|t| (*t - Vec4::splat(0.5)).abs().max_element() < 1e-6), "{:?}", first.texels);
         assert!(p.level(0).is_none() && p.level(4).is_none());
-        // Linear ½ survives to the top.
+        // Linear ½ survives to the top. (The odd last column of level 1 pairs with the
+        // first, so level 2's texels are means of ½ too.)
         let top = p.level(3).unwrap().texels[0];
-        assert!((srgb_to_linear(top[0]) - 0.5).abs() < 0.01, "{top:?}");
+        assert!((top - Vec4::splat(0.5)).abs().max_element() < 1e-6, "{top:?}");
+        // A one-texel texture has no levels, and averages at its base.
+        let one = TextureImage::from_fn("t", 1, 1, |_, _| [255, 0, 0, 255]);
+        let p = MipPyramid::new(&one.view());
+        assert!(p.is_empty());
+        let s = p.disk_average(&one.view(), Vec2::splat(0.5), Vec2::new(10.0, 0.0), Vec2::new(0.0, 10.0));
+        assert_eq!(s.colour, glam::Vec3::X);
+    }
+
+    #[test]
+    fn the_levels_of_a_smooth_gradient_keep_its_mean() {
+        // Codes 100 to 200 across the image: each 2×2 block mixes two neighbouring codes,
+        // whose linear mean lies just above the half code between them. Levels re-encoded
+        // to 8 bits rounded that up, level after level (measured: +0.26 % at level 1,
+        // +1.6 % at level 4, and Sponza's textured surfels 0.18 % too bright); the float
+        // levels keep the base's linear mean.
+        let img = TextureImage::from_fn("t", 256, 256, |x, _| {
+            let c = (100 + 100 * x / 256) as u8;
+            [c, c, c, 255]
+        });
+        let base_mean = img.texels.iter().map(|t| f64::from(srgb_to_linear(t[0]))).sum::<f64>() / 65536.0;
+        let p = MipPyramid::new(&img.view());
+        for l in 1..=p.len() {
+            let level = p.level(l).unwrap();
+            let mean = level.texels.iter().map(|t| f64::from(t.x)).sum::<f64>() / level.texels.len() as f64;
+            assert!((mean / base_mean - 1.0).abs() < 1e-4, "level {l}: {mean} against the base's {base_mean}");
+        }
+    }
+
+    #[test]
+    fn a_level_lookup_matches_the_texture_lookup_of_its_texels() {
+        // The float levels address texels as Texture does (wrap, v up, texel centres):
+        // bilinear lookups of a level agree with those of the same texels as a texture.
+        let mut rng = crate::rng::Pcg32::new(5, 2);
+        let codes: Vec<[u8; 4]> = (0..16 * 8)
+            .map(|_| {
+                let mut b = || (rng.next_f32() * 255.0) as u8;
+                [b(), b(), b(), b()]
+            })
+            .collect();
+        let tex = TextureImage::from_fn("t", 16, 8, |x, row| codes[(row * 16 + x) as usize]);
+        let level = Level {
+            width: 16,
+            height: 8,
+            texels: codes
+                .iter()
+                .map(|t| {
+                    Vec4::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]), f32::from(t[3]) / 255.0)
+                })
+                .collect(),
+        };
+        for k in 0..200 {
+            let uv = Vec2::new(-1.7 + 0.031 * k as f32, 2.3 - 0.027 * k as f32);
+            let (a, b) = (level.bilinear(uv), tex.view().bilinear(uv));
+            assert!(
+                (a.truncate() - b.colour).abs().max_element() < 1e-5 && (a.w - b.alpha).abs() < 1e-5,
+                "{uv}: {a} {b:?}"
+            );
+        }
     }
 
     #[test]

@@ -72,7 +72,7 @@ pub fn linear_to_srgb8(linear: f32) -> u8 {
 }
 
 /// The footprint's sample points on the unit disk: R2 points, mapped by the concentric map.
-static FOOTPRINT_DISK: LazyLock<[Vec2; MAX_FOOTPRINT_SAMPLES]> =
+pub(crate) static FOOTPRINT_DISK: LazyLock<[Vec2; MAX_FOOTPRINT_SAMPLES]> =
     LazyLock::new(|| std::array::from_fn(|j| crate::sampling::square_to_disk(r2(j as u64, Vec2::splat(0.5)))));
 
 /// A texel's colour in linear RGB, through the sRGB table.
@@ -83,14 +83,17 @@ fn linear_colour(srgb: &[f32; 256], t: Texel) -> Rgb {
 
 /// ⌊x⌋ wrapped into `0..n`, and x − ⌊x⌋ (`x` finite).
 #[inline]
-fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
+pub(crate) fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
     if x.abs() < 4.0e18 {
         // Integer floor and remainder: f32::floor is a libm call on baseline x86-64, and
         // fmod costlier still. Exact: a float this size converts to i64 without loss once
         // it is integral, and below 2^24 truncation is exact.
         let t = x as i64;
         let i = if t as f32 > x { t - 1 } else { t };
-        (i.rem_euclid(i64::from(n)) as u32, x - i as f32)
+        // Most textures are a power of two wide: the wrap is then a mask (two's
+        // complement makes it rem_euclid's answer for negative i too), not a division.
+        let wrapped = if n.is_power_of_two() { i & (i64::from(n) - 1) } else { i.rem_euclid(i64::from(n)) };
+        (wrapped as u32, x - i as f32)
     } else {
         // Integral already; only the wrap remains.
         ((x.rem_euclid(n as f32) as u32).min(n - 1), 0.0)
