@@ -371,6 +371,9 @@ fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     let help = run("gather", &["--help"], d.path());
     assert_eq!(help.status, 0, "{}", help.stderr);
     assert!(help.stdout.contains(&format!("refined by halves ({choices})")), "{}", help.stdout);
+    // And the scene-format document lists the same (it is static text).
+    let doc = std::fs::read_to_string(root().join("docs/scene-format.md")).unwrap();
+    assert!(doc.contains(&format!("`--interpolation-spacing N`: {choices})")), "docs/scene-format.md: {choices}");
     // A tree baked from another scene (more surfels) is refused by fingerprint.
     std::fs::create_dir_all(d.path().join("other")).unwrap();
     write(
