@@ -4,7 +4,7 @@
 //! Level l + 1 halves level l in each direction (rounding up; an odd last column or row
 //! pairs with the first, as the texture repeats) by the mean of 2×2 texels, taken in
 //! *linear* colour (averaging the sRGB codes would darken every edge) and kept there as
-//! f32 ([`Level`]); alpha is averaged as it is. A footprint covering T texels of the base covers
+//! 16-bit linear fractions ([`Level`]); alpha is averaged as it is. A footprint covering T texels of the base covers
 //! T/4^l of level l, so its mean over the disk can be taken at the level where it covers
 //! 4–16 texels from [`FOOTPRINT_SAMPLES`] bilinear lookups, instead of up to 64 lookups
 //! scattered over the base: a quarter of the reads, all of them from a small, cached
@@ -21,21 +21,45 @@ pub const FOOTPRINT_SAMPLES: usize = 16;
 /// least a quarter of it).
 pub const LEVEL_FOOTPRINT_TEXELS: f32 = 16.0;
 
-/// One level above the base, in linear colour: (r, g, b, alpha) as f32, rows from the
-/// top as in [`Texture`]. Kept unquantised, so that a lookup reads four texels with no
-/// decoding (the 8-bit levels this replaced spent most of surfelize's texture time in
-/// the sRGB table), and the levels' means carry no rounding from level to level.
+/// One level above the base, in linear colour: (r, g, b, alpha) as 16-bit fractions of
+/// 1, rows from the top as in [`Texture`]. Linear, so that a lookup reads four texels
+/// with no decoding (the 8-bit sRGB levels this replaced spent most of surfelize's
+/// texture time in the sRGB table) and the 2×2 means round without bias: rounding sRGB
+/// codes rounded the levels up, level after level (a test below). 16 bits a channel
+/// holds any linear value within 8e-6, at twice the 8-bit levels' memory (a film
+/// scene's textures stay a few GB above their base, where f32 would take four times).
 #[derive(Clone, Debug, Default)]
 pub struct Level {
     pub width: u32,
     pub height: u32,
-    pub texels: Vec<Vec4>,
+    texels: Vec<[u16; 4]>,
 }
 
+/// The 16-bit code of linear 1.
+const UNIT: f32 = 65535.0;
+
 impl Level {
-    /// Texel at column `x` of row `row` (from the top).
+    /// A `width × height` level of linear texels (clamped to [0, 1]), rows from the top.
+    pub fn new(width: u32, height: u32, linear: impl IntoIterator<Item = Vec4>) -> Self {
+        let encode = |v: Vec4| {
+            let q = v.clamp(Vec4::ZERO, Vec4::ONE) * UNIT + Vec4::splat(0.5);
+            [q.x as u16, q.y as u16, q.z as u16, q.w as u16]
+        };
+        let texels: Vec<[u16; 4]> = linear.into_iter().map(encode).collect();
+        debug_assert_eq!(texels.len() as u64, u64::from(width) * u64::from(height));
+        Level { width, height, texels }
+    }
+
+    /// Texel at column `x` of row `row` (from the top), linear.
+    #[inline]
     pub fn at(&self, x: u32, row: u32) -> Vec4 {
-        self.texels[(row * self.width + x) as usize]
+        let t = self.texels[(row * self.width + x) as usize];
+        Vec4::new(f32::from(t[0]), f32::from(t[1]), f32::from(t[2]), f32::from(t[3])) * (1.0 / UNIT)
+    }
+
+    /// Every texel, linear, row by row from the top.
+    pub fn texels(&self) -> impl Iterator<Item = Vec4> + '_ {
+        (0..self.height).flat_map(move |row| (0..self.width).map(move |x| self.at(x, row)))
     }
 
     /// Texels of this level that the disk with radii images `du`, `dv` covers (as
@@ -84,15 +108,15 @@ pub struct MipPyramid {
 /// 2×2 block (wrapping at odd edges).
 fn halve(width: u32, height: u32, at: impl Fn(u32, u32) -> Vec4) -> Level {
     let (hw, hh) = (width.div_ceil(2), height.div_ceil(2));
-    let mut texels = Vec::with_capacity((hw * hh) as usize);
-    for row in 0..hh {
+    let means = (0..hh).flat_map(|row| {
         let (r0, r1) = (2 * row, (2 * row + 1) % height);
-        for x in 0..hw {
+        let at = &at;
+        (0..hw).map(move |x| {
             let (x0, x1) = (2 * x, (2 * x + 1) % width);
-            texels.push(0.25 * (at(x0, r0) + at(x1, r0) + at(x0, r1) + at(x1, r1)));
-        }
-    }
-    Level { width: hw, height: hh, texels }
+            0.25 * (at(x0, r0) + at(x1, r0) + at(x0, r1) + at(x1, r1))
+        })
+    });
+    Level::new(hw, hh, means)
 }
 
 impl MipPyramid {
@@ -158,12 +182,12 @@ mod tests {
         let sizes: Vec<(u32, u32)> = (1..=p.len()).map(|l| p.level(l).map(|t| (t.width, t.height)).unwrap()).collect();
         assert_eq!(sizes, [(3, 2), (2, 1), (1, 1)]);
         let first = p.level(1).unwrap();
-        assert!(first.texels.iter().all(|t| (*t - Vec4::splat(0.5)).abs().max_element() < 1e-6), "{:?}", first.texels);
+        assert!(first.texels().all(|t| (t - Vec4::splat(0.5)).abs().max_element() < 1e-4), "{first:?}");
         assert!(p.level(0).is_none() && p.level(4).is_none());
         // Linear ½ survives to the top. (The odd last column of level 1 pairs with the
         // first, so level 2's texels are means of ½ too.)
-        let top = p.level(3).unwrap().texels[0];
-        assert!((top - Vec4::splat(0.5)).abs().max_element() < 1e-6, "{top:?}");
+        let top = p.level(3).unwrap().at(0, 0);
+        assert!((top - Vec4::splat(0.5)).abs().max_element() < 1e-4, "{top:?}");
         // A one-texel texture has no levels, and averages at its base.
         let one = TextureImage::from_fn("t", 1, 1, |_, _| [255, 0, 0, 255]);
         let p = MipPyramid::new(&one.view());
@@ -177,7 +201,7 @@ mod tests {
         // Codes 100 to 200 across the image: each 2×2 block mixes two neighbouring codes,
         // whose linear mean lies just above the half code between them. Levels re-encoded
         // to 8 bits rounded that up, level after level (measured: +0.26 % at level 1,
-        // +1.6 % at level 4, and Sponza's textured surfels 0.18 % too bright); the float
+        // +1.6 % at level 4, and Sponza's textured surfels 0.18 % too bright); the linear
         // levels keep the base's linear mean.
         let img = TextureImage::from_fn("t", 256, 256, |x, _| {
             let c = (100 + 100 * x / 256) as u8;
@@ -187,14 +211,14 @@ mod tests {
         let p = MipPyramid::new(&img.view());
         for l in 1..=p.len() {
             let level = p.level(l).unwrap();
-            let mean = level.texels.iter().map(|t| f64::from(t.x)).sum::<f64>() / level.texels.len() as f64;
+            let mean = level.texels().map(|t| f64::from(t.x)).sum::<f64>() / f64::from(level.width * level.height);
             assert!((mean / base_mean - 1.0).abs() < 1e-4, "level {l}: {mean} against the base's {base_mean}");
         }
     }
 
     #[test]
     fn a_level_lookup_matches_the_texture_lookup_of_its_texels() {
-        // The float levels address texels as Texture does (wrap, v up, texel centres):
+        // The linear levels address texels as Texture does (wrap, v up, texel centres):
         // bilinear lookups of a level agree with those of the same texels as a texture.
         let mut rng = crate::rng::Pcg32::new(5, 2);
         let codes: Vec<[u8; 4]> = (0..16 * 8)
@@ -204,16 +228,13 @@ mod tests {
             })
             .collect();
         let tex = TextureImage::from_fn("t", 16, 8, |x, row| codes[(row * 16 + x) as usize]);
-        let level = Level {
-            width: 16,
-            height: 8,
-            texels: codes
-                .iter()
-                .map(|t| {
-                    Vec4::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]), f32::from(t[3]) / 255.0)
-                })
-                .collect(),
-        };
+        let level = Level::new(
+            16,
+            8,
+            codes.iter().map(|t| {
+                Vec4::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]), f32::from(t[3]) / 255.0)
+            }),
+        );
         for k in 0..200 {
             let uv = Vec2::new(-1.7 + 0.031 * k as f32, 2.3 - 0.027 * k as f32);
             let (a, b) = (level.bilinear(uv), tex.view().bilinear(uv));
