@@ -68,9 +68,11 @@ pub struct CellSortedPoints<'a> {
     /// Morton code of each point's grid cell, ascending.
     pub keys: &'a [u64],
     pub positions: &'a [Vec3],
-    pub normals: &'a [Vec3],
     /// Group of each point (the triangle it lies on); each group keeps its share.
     pub groups: &'a [u32],
+    /// Unit normal of each group, indexed by group id (a group lies on one plane): a
+    /// column per group, not per point, which at 10 M surfels is 360 MB less to fill.
+    pub group_normals: &'a [Vec3],
 }
 
 /// Contiguous runs of equal `key >> TILE_SHIFT`: the tiles, as `[start, end)` ranges.
@@ -340,7 +342,7 @@ impl TileWork {
         self.pos.clear();
         self.pos.extend(self.global.iter().map(|&g| points.positions[g as usize]));
         self.nrm.clear();
-        self.nrm.extend(self.global.iter().map(|&g| points.normals[g as usize]));
+        self.nrm.extend(self.global.iter().map(|&g| points.group_normals[points.groups[g as usize] as usize]));
     }
 
     /// Neighbour lists and weight sums among the participants. Each pair is measured
@@ -614,7 +616,7 @@ mod tests {
     use crate::rng::Pcg32;
 
     /// Random points on the unit square z = 0, cell-sorted, as the surfelizer makes them.
-    fn square_points(m: usize, cell: f32, seed: u64) -> (Vec<u64>, Vec<Vec3>, Vec<Vec3>) {
+    fn square_points(m: usize, cell: f32, seed: u64) -> (Vec<u64>, Vec<Vec3>) {
         let mut rng = Pcg32::new(seed, 1);
         let mut pts: Vec<(u64, Vec3)> = (0..m)
             .map(|_| {
@@ -626,8 +628,11 @@ mod tests {
         pts.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.x.total_cmp(&b.1.x)));
         let keys = pts.iter().map(|p| p.0).collect();
         let positions = pts.iter().map(|p| p.1).collect();
-        (keys, positions, vec![Vec3::Z; m])
+        (keys, positions)
     }
+
+    /// Group 0 for every point, facing +z.
+    const ONE_GROUP_UP: [Vec3; 1] = [Vec3::Z];
 
     fn min_distance(points: &[Vec3]) -> f32 {
         let mut best = f32::INFINITY;
@@ -645,9 +650,10 @@ mod tests {
         let m = 4 * n;
         let r_max = (1.0 / (2.0 * 3f32.sqrt() * n as f32)).sqrt();
         let params = EliminationParams { r_max, keep_fraction: 0.25, normal_cosine: 0.5 };
-        let (keys, positions, normals) = square_points(m, 2.0 * r_max, 3);
+        let (keys, positions) = square_points(m, 2.0 * r_max, 3);
         let groups = vec![0; m];
-        let pts = CellSortedPoints { keys: &keys, positions: &positions, normals: &normals, groups: &groups };
+        let pts =
+            CellSortedPoints { keys: &keys, positions: &positions, groups: &groups, group_normals: &ONE_GROUP_UP };
         assert!(tile_ranges(&keys).len() > 1, "the test must cross tile borders");
         let kept = eliminate(&pts, n, &params, &|_| {});
         assert_eq!(kept.len(), n);
@@ -658,7 +664,7 @@ mod tests {
         // candidates. Measured here: 0.64 at 4x; 2000 random points reach 0.01.
         let dmin = min_distance(&chosen);
         assert!(dmin > 1.1 * r_max, "min distance {dmin} vs r_max {r_max}");
-        let (_, random, _) = square_points(n, 1.0, 4);
+        let (_, random) = square_points(n, 1.0, 4);
         assert!(min_distance(&random) < 0.1 * r_max);
     }
 
@@ -668,7 +674,7 @@ mod tests {
         // keeps its own half of the target, as if alone.
         let n = 500;
         let r_max = (1.0 / (2.0 * 3f32.sqrt() * n as f32)).sqrt();
-        let (keys, positions, _) = square_points(4 * n, 2.0 * r_max, 9);
+        let (keys, positions) = square_points(4 * n, 2.0 * r_max, 9);
         let mut layered: Vec<(u64, Vec3, Vec3)> = keys
             .iter()
             .zip(&positions)
@@ -680,8 +686,11 @@ mod tests {
         let positions: Vec<Vec3> = layered.iter().map(|l| l.1).collect();
         let normals: Vec<Vec3> = layered.iter().map(|l| l.2).collect();
         let params = EliminationParams { r_max: r_max * 2f32.sqrt(), keep_fraction: 0.25, normal_cosine: 0.5 };
-        let groups = vec![0; keys.len()];
-        let pts = CellSortedPoints { keys: &keys, positions: &positions, normals: &normals, groups: &groups };
+        // One group per layer (its normal), as surfelize groups candidates by triangle.
+        let groups: Vec<u32> = normals.iter().map(|n| u32::from(n.z < 0.0)).collect();
+        let group_normals = [Vec3::Z, -Vec3::Z];
+        let pts =
+            CellSortedPoints { keys: &keys, positions: &positions, groups: &groups, group_normals: &group_normals };
         let kept = eliminate(&pts, n, &params, &|_| {});
         let up: Vec<Vec3> =
             kept.iter().filter(|&&i| normals[i as usize].z > 0.0).map(|&i| positions[i as usize]).collect();
@@ -713,10 +722,11 @@ mod tests {
         let keys: Vec<u64> = pts.iter().map(|p| p.0).collect();
         let positions: Vec<Vec3> = pts.iter().map(|p| p.1).collect();
         let groups: Vec<u32> = pts.iter().map(|p| p.2).collect();
-        let normals = vec![Vec3::Z; keys.len()];
         let strip_candidates = groups.iter().filter(|&&g| g == 1).count();
         let params = EliminationParams { r_max, keep_fraction: 0.25, normal_cosine: 0.5 };
-        let pts = CellSortedPoints { keys: &keys, positions: &positions, normals: &normals, groups: &groups };
+        let group_normals = [Vec3::Z, Vec3::Z];
+        let pts =
+            CellSortedPoints { keys: &keys, positions: &positions, groups: &groups, group_normals: &group_normals };
         let kept = eliminate(&pts, n, &params, &|_| {});
         let strip = kept.iter().filter(|&&i| groups[i as usize] == 1).count();
         // Quotas are per tile, so rounding can move one surfel per tile the strip crosses.
@@ -740,10 +750,11 @@ mod tests {
         // (independent tiles gave 0.5 there), and spacing holds across borders.
         let n = 12_000;
         let r_max = (1.0 / (2.0 * 3f32.sqrt() * n as f32)).sqrt();
-        let (keys, positions, normals) = square_points(4 * n, 2.0 * r_max, 8);
+        let (keys, positions) = square_points(4 * n, 2.0 * r_max, 8);
         let groups = vec![0; keys.len()];
         let params = EliminationParams { r_max, keep_fraction: 0.25, normal_cosine: 0.5 };
-        let pts = CellSortedPoints { keys: &keys, positions: &positions, normals: &normals, groups: &groups };
+        let pts =
+            CellSortedPoints { keys: &keys, positions: &positions, groups: &groups, group_normals: &ONE_GROUP_UP };
         let kept = eliminate(&pts, n, &params, &|_| {});
         let tile = 16.0 * 2.0 * r_max;
         let mut bins = [0f32; 32];

@@ -191,7 +191,11 @@ fn sorted_by_cell(total: usize, max_key: u64, key_of: impl Fn(usize) -> u64 + Sy
         let mut packed: Vec<u64> = (0..total).into_par_iter().map(|i| (key_of(i) << index_bits) | i as u64).collect();
         crate::radix_sort::sort_by_key(&mut packed, |&v| v >> index_bits);
         let mask = (1u64 << index_bits) - 1;
-        (packed.par_iter().map(|&v| v >> index_bits).collect(), packed.par_iter().map(|&v| (v & mask) as u32).collect())
+        let index = packed.par_iter().map(|&v| (v & mask) as u32).collect();
+        // The keys take the packed values' place (one column less to allocate and fault
+        // in: 240 MB at 10 M surfels).
+        packed.par_iter_mut().for_each(|v| *v >>= index_bits);
+        (packed, index)
     } else {
         let mut order: Vec<(u64, u32)> = (0..total).into_par_iter().map(|i| (key_of(i), i as u32)).collect();
         crate::radix_sort::sort_by_key(&mut order, |o| o.0);
@@ -482,15 +486,14 @@ pub fn surfelize(
     drop(cand_position);
     let sorted_triangles: Vec<u32> = cand_index.par_iter().map(|&i| cand_triangle[i as usize]).collect();
     drop(cand_triangle);
-    let sorted_normals: Vec<Vec3> = sorted_triangles.par_iter().map(|&t| geometric[t as usize]).collect();
 
     let keep_fraction = (target as f64 / m.max(1) as f64).min(1.0) as f32;
     let elim = EliminationParams { r_max, keep_fraction, normal_cosine: 0.5 };
     let points = CellSortedPoints {
         keys: &keys,
         positions: &sorted_positions,
-        normals: &sorted_normals,
         groups: &sorted_triangles,
+        group_normals: &geometric,
     };
     progress.phase("eliminate", m as u64);
     let kept = sample_elimination::eliminate(&points, target as usize, &elim, &|n| progress.advance(n));
