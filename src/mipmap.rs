@@ -3,15 +3,15 @@
 //!
 //! Level l + 1 halves level l in each direction (rounding up; an odd last column or row
 //! pairs with the first, as the texture repeats) by the mean of 2×2 texels, taken in
-//! *linear* colour (averaging the sRGB codes would darken every edge) and kept there as
-//! 16-bit linear fractions ([`Level`]); alpha is averaged as it is. A footprint covering T texels of the base covers
-//! T/4^l of level l, so its mean over the disk can be taken at the level where it covers
+//! *linear* colour (averaging the sRGB codes would darken every edge) and kept there,
+//! as 16-bit fractions ([`Level`]); alpha is averaged as it is. A footprint covering T
+//! texels of the base covers T/4^l of level l, so its mean over the disk can be taken at the level where it covers
 //! 4–16 texels from [`FOOTPRINT_SAMPLES`] bilinear lookups, instead of up to 64 lookups
 //! scattered over the base: a quarter of the reads, all of them from a small, cached
 //! level, and every base texel under the disk counted (64 points over a footprint of
 //! thousands of texels read only 64 of them).
 
-use crate::texture::{FOOTPRINT_DISK, Sample, Texture, srgb_to_linear, wrapped_floor};
+use crate::texture::{FOOTPRINT_DISK, Sample, Texture, footprint_texels, srgb_to_linear, wrapped_floor};
 use glam::{Vec2, Vec4};
 
 /// Lookups a footprint average takes at its pyramid level.
@@ -23,11 +23,11 @@ pub const LEVEL_FOOTPRINT_TEXELS: f32 = 16.0;
 
 /// One level above the base, in linear colour: (r, g, b, alpha) as 16-bit fractions of
 /// 1, rows from the top as in [`Texture`]. Linear, so that a lookup reads four texels
-/// with no decoding (the 8-bit sRGB levels this replaced spent most of surfelize's
-/// texture time in the sRGB table) and the 2×2 means round without bias: rounding sRGB
-/// codes rounded the levels up, level after level (a test below). 16 bits a channel
-/// holds any linear value within 8e-6, at twice the 8-bit levels' memory (a film
-/// scene's textures stay a few GB above their base, where f32 would take four times).
+/// with no table decoding (the 8-bit sRGB levels this replaced spent about a third of
+/// surfelize's surfels phase in the sRGB table) and the 2×2 means round without bias:
+/// rounding to sRGB codes rounded the levels up, level after level (a test below).
+/// 16 bits a channel hold any linear value within 8e-6, at twice the 8-bit levels'
+/// memory (f32 would take four times: a film scene's texture set is GBs above its base).
 #[derive(Clone, Debug, Default)]
 pub struct Level {
     pub width: u32,
@@ -62,13 +62,10 @@ impl Level {
         (0..self.height).flat_map(move |row| (0..self.width).map(move |x| self.at(x, row)))
     }
 
-    /// Texels of this level that the disk with radii images `du`, `dv` covers (as
-    /// [`Texture::footprint_texels`]).
+    /// Texels of this level that the disk with radii images `du`, `dv` covers.
     #[inline]
     fn footprint_texels(&self, du: Vec2, dv: Vec2) -> f32 {
-        let scale = Vec2::new(self.width as f32, self.height as f32);
-        let (a, b) = (du * scale, dv * scale);
-        std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs()
+        footprint_texels(self.width, self.height, du, dv)
     }
 
     /// Bilinear lookup at `uv`, wrapping, v up: [`Texture::bilinear`]'s addressing.
@@ -219,29 +216,27 @@ mod tests {
     #[test]
     fn a_level_lookup_matches_the_texture_lookup_of_its_texels() {
         // The linear levels address texels as Texture does (wrap, v up, texel centres):
-        // bilinear lookups of a level agree with those of the same texels as a texture.
+        // bilinear lookups of a level agree with those of the same texels as a texture,
+        // for a power-of-two size (the wrap a mask) and an odd one (a remainder).
         let mut rng = crate::rng::Pcg32::new(5, 2);
-        let codes: Vec<[u8; 4]> = (0..16 * 8)
-            .map(|_| {
-                let mut b = || (rng.next_f32() * 255.0) as u8;
-                [b(), b(), b(), b()]
-            })
-            .collect();
-        let tex = TextureImage::from_fn("t", 16, 8, |x, row| codes[(row * 16 + x) as usize]);
-        let level = Level::new(
-            16,
-            8,
-            codes.iter().map(|t| {
+        for (w, h) in [(16u32, 8u32), (7, 5)] {
+            let codes: Vec<[u8; 4]> = (0..w * h)
+                .map(|_| {
+                    let mut b = || (rng.next_f32() * 255.0) as u8;
+                    [b(), b(), b(), b()]
+                })
+                .collect();
+            let tex = TextureImage::from_fn("t", w, h, |x, row| codes[(row * w + x) as usize]);
+            let linear = |t: &[u8; 4]| {
                 Vec4::new(srgb_to_linear(t[0]), srgb_to_linear(t[1]), srgb_to_linear(t[2]), f32::from(t[3]) / 255.0)
-            }),
-        );
-        for k in 0..200 {
-            let uv = Vec2::new(-1.7 + 0.031 * k as f32, 2.3 - 0.027 * k as f32);
-            let (a, b) = (level.bilinear(uv), tex.view().bilinear(uv));
-            assert!(
-                (a.truncate() - b.colour).abs().max_element() < 1e-5 && (a.w - b.alpha).abs() < 1e-5,
-                "{uv}: {a} {b:?}"
-            );
+            };
+            let level = Level::new(w, h, codes.iter().map(linear));
+            for k in 0..200 {
+                let uv = Vec2::new(-1.7 + 0.031 * k as f32, 2.3 - 0.027 * k as f32);
+                let (a, b) = (level.bilinear(uv), tex.view().bilinear(uv));
+                let close = (a.truncate() - b.colour).abs().max_element() < 1e-5 && (a.w - b.alpha).abs() < 1e-5;
+                assert!(close, "{w}×{h} at {uv}: {a} against {b:?}");
+            }
         }
     }
 

@@ -139,6 +139,9 @@ pub struct RayCaster<'a> {
     cutouts: Vec<Option<Texture<'a>>>,
 }
 
+/// The distance below which obvhs enters no node (`obvhs::cwbvh::EPSILON`).
+const OBVHS_EPSILON: f32 = 1e-4;
+
 /// The ray obvhs traverses. obvhs takes the octant from `d < 0` but the inverse from
 /// `signum`, which disagree for −0.0: an axis-aligned ray such as `-Vec3::Z` (whose
 /// x and y are −0.0) then misses everything. Adding +0.0 turns −0.0 into +0.0.
@@ -292,23 +295,34 @@ impl<'a> RayCaster<'a> {
 
     /// [`Self::closest_hit`] with no bound, found faster where triangle `hint` (the
     /// previous ray's hit, for a run of alike rays) lies on the ray: the traversal is then
-    /// bounded just past the hint's hit, and prunes what lies beyond it. The answer is the
-    /// unbounded one, ties included: a node it prunes is entered past the bound, and so
-    /// holds no hit as near as the hint's.
+    /// bounded just past the hint's hit, and prunes what lies beyond it. It visits a
+    /// subset of the unbounded traversal's nodes in the same order, so the answer is the
+    /// unbounded one, ties included, as long as no node's computed entry lies past the
+    /// distance of a hit inside it by more than the margin (1e-4 relative); at a near-tie
+    /// where box rounding exceeds that, either may win, as either may in the unbounded
+    /// traversal when the nodes come in another order. (Sponza's 1 M surfels are buried
+    /// or kept exactly as with unbounded probes.)
     pub fn closest_hit_hinted(&self, origin: Vec3, dir: Vec3, hint: Option<u32>) -> Option<Hit> {
         let hinted = hint.and_then(|id| {
             let v = self.tris.positions.get(id as usize)?;
             let (t, bary) = intersect(origin, &Shear::new(dir), v, 0.0, f32::INFINITY)?;
-            (!self.cut_away(id as usize, bary)).then_some(t)
+            // obvhs enters no node closer than its epsilon: a bound below it finds nothing.
+            (t > OBVHS_EPSILON && !self.cut_away(id as usize, bary)).then_some(t)
         });
         match hinted {
-            // The relative margin is far above the rounding of a box entry against a
-            // triangle's own distance; the hint's hit itself lies inside the bound.
-            Some(t) => self
-                .closest_hit(origin, dir, (t * (1.0 + 1e-4)).max(t + f32::MIN_POSITIVE))
-                .or_else(|| self.closest_hit(origin, dir, f32::INFINITY)),
+            Some(t) => {
+                self.closest_hit(origin, dir, t * (1.0 + 1e-4)).or_else(|| self.closest_hit(origin, dir, f32::INFINITY))
+            }
             None => self.closest_hit(origin, dir, f32::INFINITY),
         }
+    }
+
+    /// Whether triangle `id`'s winding faces a ray along `dir` (as [`Self::surface_hit`]
+    /// decides `front`; a degenerate triangle faces every ray).
+    #[inline]
+    pub fn faces_ray(&self, id: u32, dir: Vec3) -> bool {
+        let v = &self.tris.positions[id as usize];
+        crate::triangle::geometric_normal(v).is_none_or(|g| g.dot(dir) < 0.0)
     }
 
     /// The closest hit as a surface to shade: position, normals facing the incoming ray.
@@ -319,7 +333,7 @@ impl<'a> RayCaster<'a> {
         let position = crate::triangle::interpolate(v, hit.bary);
         let mut geometric = crate::triangle::geometric_normal(v).unwrap_or(-dir);
         let mut shading = crate::triangle::interpolate(&self.tris.normals[t], hit.bary).normalize_or_zero();
-        let front = geometric.dot(dir) < 0.0;
+        let front = self.faces_ray(hit.triangle, dir);
         if !front {
             geometric = -geometric;
             shading = -shading;
@@ -419,6 +433,45 @@ mod tests {
         assert!(rc.occluded(Vec3::new(0.1, 0.2, 0.0), -Vec3::Z, 1.5));
         assert!(!rc.occluded(Vec3::new(0.1, 0.2, 0.0), -Vec3::Z, 0.5));
         assert!(!rc.occluded(Vec3::new(3.0, 0.2, 0.0), -Vec3::Z, 10.0));
+    }
+
+    #[test]
+    fn a_hinted_closest_hit_is_the_unbounded_one_whatever_the_hint() {
+        // A stack of planes, ties on the 64 shared edges of a fan, and every hint: the
+        // true hit, triangles behind it, beside it or off the ray, and none.
+        let mut mesh = TriangleMesh::default();
+        for z in [-3.0, -1.0, -2.0] {
+            quad(&mut mesh, Vec3::new(-1.0, -1.0, z), Vec3::X * 2.0, Vec3::Y * 2.0);
+        }
+        for k in 0..64 {
+            let a = |k: usize| {
+                let t = k as f32 / 64.0 * std::f32::consts::TAU;
+                Vec3::new(t.cos(), t.sin(), -0.5)
+            };
+            mesh.push([Vec3::new(0.0, 0.0, -0.5), a(k), a(k + 1)], [Vec3::Z; 3], [Vec2::ZERO; 3], 0);
+        }
+        let (tris, nodes) = built(&mesh);
+        let rc = RayCaster::new(&nodes, tris.view());
+        let mut bounded = 0;
+        for k in 0..64 {
+            let t = k as f32 / 64.0 * std::f32::consts::TAU;
+            for r in [0.0f32, 0.5, 0.999, 1.5] {
+                let target = Vec3::new(t.cos(), t.sin(), -0.5) * Vec3::new(r, r, 1.0);
+                let origin = Vec3::new(0.3, -0.2, 1.0);
+                let dir = target - origin;
+                let truth = rc.closest_hit(origin, dir, f32::INFINITY);
+                for hint in std::iter::once(None).chain((0..tris.len() as u32).map(Some)) {
+                    let got = rc.closest_hit_hinted(origin, dir, hint);
+                    assert_eq!(
+                        got.map(|h| (h.triangle, h.t)),
+                        truth.map(|h| (h.triangle, h.t)),
+                        "k {k} r {r} {hint:?}"
+                    );
+                    bounded += usize::from(hint == truth.map(|h| h.triangle));
+                }
+            }
+        }
+        assert!(bounded > 200, "the hint was the hit {bounded} times");
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! hexagonal packing of the surface area A (eq. 5, 2D). The candidate of largest weight
 //! is removed and its neighbours' weights lowered, until N remain.
 //!
-//! Two departures from the paper, both for point clouds of surfaces:
+//! Three departures from the paper, all for point clouds of surfaces:
 //! - **Normals gate neighbourhood.** Two candidates repel only when their normals agree
 //!   (cosine above [`EliminationParams::normal_cosine`]); the two sides of a thin wall,
 //!   or the faces meeting at a box edge, each keep their full density, so neither side
@@ -368,8 +368,8 @@ impl TileWork {
         // the loop has no branch to mispredict (a third of the tests pass, at random).
         // `pairs` is kept long enough for every test of the next cell pair.
         let mut found = 0usize;
-        let room = |pairs: &mut Vec<(u32, u32, f32)>, found: usize, tests: u32| {
-            let needed = found + tests as usize;
+        let room = |pairs: &mut Vec<(u32, u32, f32)>, found: usize, tests: usize| {
+            let needed = found + tests;
             if pairs.len() < needed {
                 pairs.resize(needed.max(2 * pairs.len()), (0, 0, 0.0));
             }
@@ -384,7 +384,8 @@ impl TileWork {
             let s = s as u32;
             let (lx, ly, lz) = (s % BLOCK, (s / BLOCK) % BLOCK, s / (BLOCK * BLOCK));
             let (a0, a1) = self.slots[s as usize];
-            room(pairs, found, (a1 - a0) * (a1 - a0) / 2);
+            let run = (a1 - a0) as usize;
+            room(pairs, found, run * run / 2);
             for a in a0..a1 {
                 for b in a + 1..a1 {
                     test(pairs, &mut found, a, b);
@@ -399,7 +400,7 @@ impl TileWork {
                 if (b0, b1) == UNRESOLVED {
                     continue;
                 }
-                room(pairs, found, (a1 - a0) * (b1 - b0));
+                room(pairs, found, (a1 - a0) as usize * (b1 - b0) as usize);
                 for a in a0..a1 {
                     for b in b0..b1 {
                         test(pairs, &mut found, a, b);
@@ -694,9 +695,15 @@ mod tests {
         let kept = eliminate(&pts, n, &params, &|_| {});
         let up: Vec<Vec3> =
             kept.iter().filter(|&&i| normals[i as usize].z > 0.0).map(|&i| positions[i as usize]).collect();
-        let down = kept.len() - up.len();
-        assert!((up.len() as i64 - down as i64).abs() < 40, "{} vs {down}", up.len());
-        assert!(min_distance(&up) > 1.0 * r_max);
+        let down: Vec<Vec3> =
+            kept.iter().filter(|&&i| normals[i as usize].z < 0.0).map(|&i| positions[i as usize]).collect();
+        assert!((up.len() as i64 - down.len() as i64).abs() < 40, "{} vs {}", up.len(), down.len());
+        // Each layer is spaced as if alone (1.1·√2·r_max apart), and the two overlap
+        // freely: an up and a down survivor closer than ½ r_max, which a gate letting the
+        // layers repel would forbid (their survivors would all be 1.1 r_max apart).
+        assert!(min_distance(&up) > 1.3 * r_max && min_distance(&down) > 1.3 * r_max);
+        let across = up.iter().flat_map(|a| down.iter().map(move |b| a.distance(*b))).fold(f32::INFINITY, f32::min);
+        assert!(across < 0.5 * r_max, "nearest up-down pair {across} against r_max {r_max}");
     }
 
     #[test]

@@ -243,11 +243,8 @@ fn looks_inside(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, d: Vec3
 /// Whether a ray along `d` that first meets `triangle` meets the back of a one-sided
 /// face: [`looks_inside`]'s verdict on its hit.
 fn looks_back(caster: &RayCaster<'_>, materials: &[Material], triangle: u32, d: Vec3) -> bool {
-    let tris = caster.triangles();
-    let v = &tris.positions[triangle as usize];
-    // As `surface_hit` decides `front` (a degenerate triangle counts as facing the ray).
-    let front = triangle::geometric_normal(v).is_none_or(|g| g.dot(d) < 0.0);
-    !front && !materials.get(tris.material[triangle as usize] as usize).is_some_and(|m| m.two_sided)
+    let material = caster.triangles().material[triangle as usize];
+    !caster.faces_ray(triangle, d) && !materials.get(material as usize).is_some_and(|m| m.two_sided)
 }
 
 /// Whether a surfel at `p` on a face of normal `n` lies inside a closed solid (the floor
@@ -456,7 +453,7 @@ pub fn surfelize(
     }
 
     // 2. Grid cells of size 2·r_max, Morton-sorted; then elimination per tile. The sort
-    //    moves (cell, candidate) pairs, 16 bytes, not the candidates.
+    //    moves (cell, candidate) pairs, packed in 8 bytes where they fit, not the candidates.
     let bounds = cand_position
         .par_iter()
         .zip(&removed)

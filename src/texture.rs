@@ -100,6 +100,15 @@ pub(crate) fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
     }
 }
 
+/// Texels of a `width × height` image that the disk with radii images `du`, `dv` (in
+/// texture coordinates) covers: π·|du × dv| in texel units.
+#[inline]
+pub(crate) fn footprint_texels(width: u32, height: u32, du: Vec2, dv: Vec2) -> f32 {
+    let scale = Vec2::new(width as f32, height as f32);
+    let (a, b) = (du * scale, dv * scale);
+    std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs()
+}
+
 /// A texture as decoded from its file: the owned form surfelize writes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TextureImage {
@@ -213,9 +222,7 @@ impl<'a> Texture<'a> {
     /// π·|du × dv| in texel units (infinite or NaN for a degenerate map).
     #[inline]
     pub fn footprint_texels(&self, du: Vec2, dv: Vec2) -> f32 {
-        let scale = Vec2::new(self.width as f32, self.height as f32);
-        let (a, b) = (du * scale, dv * scale);
-        std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs()
+        footprint_texels(self.width, self.height, du, dv)
     }
 
     /// The mean over a disk in texture space: centre `uv`, and the images `du`, `dv` of

@@ -371,9 +371,6 @@ fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     let help = run("gather", &["--help"], d.path());
     assert_eq!(help.status, 0, "{}", help.stderr);
     assert!(help.stdout.contains(&format!("refined by halves ({choices})")), "{}", help.stdout);
-    // And the scene-format document lists the same (it is static text).
-    let doc = std::fs::read_to_string(root().join("docs/scene-format.md")).unwrap();
-    assert!(doc.contains(&format!("`--interpolation-spacing N`: {choices})")), "docs/scene-format.md: {choices}");
     // A tree baked from another scene (more surfels) is refused by fingerprint.
     std::fs::create_dir_all(d.path().join("other")).unwrap();
     write(
@@ -386,6 +383,15 @@ fn refuses_unknown_shots_flags_and_trees_of_another_scene() {
     let r = run("gather", &["out", "--shots", "scene/shots.toml"], d.path());
     assert_clean_failure(&r, "tree.pbgi", "build-tree");
     assert!(!d.path().join("out/small.exr").exists(), "no output on failure");
+}
+
+#[test]
+fn the_scene_format_document_lists_the_interpolation_spacings_gather_takes() {
+    // The document is static text: this keeps its list the one the help and the
+    // refusal show, InterpolationSpacing::choices().
+    let choices = pbgi::render::InterpolationSpacing::choices();
+    let doc = std::fs::read_to_string(root().join("docs/scene-format.md")).unwrap();
+    assert!(doc.contains(&format!("`--interpolation-spacing N`: {choices})")), "docs/scene-format.md: {choices}");
 }
 
 /// `make` on the scratch scene with the test's binaries (-o: never rebuild them).
