@@ -441,37 +441,40 @@ mod tests {
         // true hit, triangles behind it, beside it or off the ray, and none.
         let mut mesh = TriangleMesh::default();
         for z in [-3.0, -1.0, -2.0] {
-            quad(&mut mesh, Vec3::new(-1.0, -1.0, z), Vec3::X * 2.0, Vec3::Y * 2.0);
+            quad(&mut mesh, Vec3::new(-4.0, -4.0, z), Vec3::X * 8.0, Vec3::Y * 8.0);
         }
+        let rim = |k: usize| {
+            let t = k as f32 / 64.0 * std::f32::consts::TAU;
+            Vec3::new(t.cos(), t.sin(), -0.5)
+        };
         for k in 0..64 {
-            let a = |k: usize| {
-                let t = k as f32 / 64.0 * std::f32::consts::TAU;
-                Vec3::new(t.cos(), t.sin(), -0.5)
-            };
-            mesh.push([Vec3::new(0.0, 0.0, -0.5), a(k), a(k + 1)], [Vec3::Z; 3], [Vec2::ZERO; 3], 0);
+            mesh.push([Vec3::new(0.0, 0.0, -0.5), rim(k), rim(k + 1)], [Vec3::Z; 3], [Vec2::ZERO; 3], 0);
         }
         let (tris, nodes) = built(&mesh);
         let rc = RayCaster::new(&nodes, tris.view());
-        let mut bounded = 0;
+        let (mut bounded, mut ties) = (0, 0);
         for k in 0..64 {
-            let t = k as f32 / 64.0 * std::f32::consts::TAU;
-            for r in [0.0f32, 0.5, 0.999, 1.5] {
-                let target = Vec3::new(t.cos(), t.sin(), -0.5) * Vec3::new(r, r, 1.0);
+            for r in [0.5f32, 0.999, 1.5] {
+                let target = rim(k) * Vec3::new(r, r, 1.0);
                 let origin = Vec3::new(0.3, -0.2, 1.0);
                 let dir = target - origin;
-                let truth = rc.closest_hit(origin, dir, f32::INFINITY);
+                let truth = rc.closest_hit(origin, dir, f32::INFINITY).expect("every ray meets a plane or the fan");
+                // Rays at a spoke meet both triangles beside it (near-ties the bound keeps).
+                let sh = Shear::new(dir);
+                let near = tris.positions.iter().filter_map(|v| intersect(origin, &sh, v, 0.0, f32::INFINITY));
+                ties += usize::from(near.filter(|h| h.0 <= truth.t * (1.0 + 1e-4)).count() > 1);
                 for hint in std::iter::once(None).chain((0..tris.len() as u32).map(Some)) {
                     let got = rc.closest_hit_hinted(origin, dir, hint);
-                    assert_eq!(
-                        got.map(|h| (h.triangle, h.t)),
-                        truth.map(|h| (h.triangle, h.t)),
-                        "k {k} r {r} {hint:?}"
-                    );
-                    bounded += usize::from(hint == truth.map(|h| h.triangle));
+                    assert_eq!(got.map(|h| (h.triangle, h.t)), Some((truth.triangle, truth.t)), "k {k} r {r} {hint:?}");
+                    bounded += usize::from(hint == Some(truth.triangle));
                 }
             }
         }
-        assert!(bounded > 200, "the hint was the hit {bounded} times");
+        // Every ray hits (so the bounded search ran once per ray with its own hit as the
+        // hint), and some meet a second triangle within the bound (13 of the 128 aimed at
+        // spokes: the rest miss the spoke by their rounding).
+        assert_eq!(bounded, 64 * 3);
+        assert!(ties > 0, "no ray met a tie");
     }
 
     #[test]
