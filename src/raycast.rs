@@ -139,6 +139,13 @@ pub struct RayCaster<'a> {
     cutouts: Vec<Option<Texture<'a>>>,
 }
 
+/// Whether a face of geometric normal `normal` faces a ray along `dir` (the rule of
+/// [`RayCaster::surface_hit`]'s `front`); a degenerate face (no normal) faces every ray.
+#[inline]
+fn faces(normal: Option<Vec3>, dir: Vec3) -> bool {
+    normal.is_none_or(|g| g.dot(dir) < 0.0)
+}
+
 /// The distance below which obvhs enters no node (`obvhs::cwbvh::EPSILON`).
 const OBVHS_EPSILON: f32 = 1e-4;
 
@@ -321,8 +328,7 @@ impl<'a> RayCaster<'a> {
     /// decides `front`; a degenerate triangle faces every ray).
     #[inline]
     pub fn faces_ray(&self, id: u32, dir: Vec3) -> bool {
-        let v = &self.tris.positions[id as usize];
-        crate::triangle::geometric_normal(v).is_none_or(|g| g.dot(dir) < 0.0)
+        faces(crate::triangle::geometric_normal(&self.tris.positions[id as usize]), dir)
     }
 
     /// The closest hit as a surface to shade: position, normals facing the incoming ray.
@@ -331,9 +337,10 @@ impl<'a> RayCaster<'a> {
         let t = hit.triangle as usize;
         let v = &self.tris.positions[t];
         let position = crate::triangle::interpolate(v, hit.bary);
-        let mut geometric = crate::triangle::geometric_normal(v).unwrap_or(-dir);
+        let normal = crate::triangle::geometric_normal(v);
+        let front = faces(normal, dir);
+        let mut geometric = normal.unwrap_or(-dir);
         let mut shading = crate::triangle::interpolate(&self.tris.normals[t], hit.bary).normalize_or_zero();
-        let front = self.faces_ray(hit.triangle, dir);
         if !front {
             geometric = -geometric;
             shading = -shading;

@@ -232,19 +232,20 @@ fn surfel_reflectances(
 
 /// Whether the ray from `p` (on a face) along `d` meets the back of a one-sided face
 /// first: `d` points into a closed solid. Cut-outs count as open where `caster` knows
-/// the masks; two-sided faces have no inside.
-fn looks_inside(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, d: Vec3) -> bool {
+/// the masks; two-sided faces have no inside. With the triangle the ray met, which as
+/// `hint` bounds the next alike ray's search ([`RayCaster::closest_hit_hinted`]).
+fn looks_inside(
+    caster: &RayCaster<'_>,
+    materials: &[Material],
+    p: Vec3,
+    d: Vec3,
+    hint: Option<u32>,
+) -> (bool, Option<u32>) {
     let origin = crate::raycast::offset_ray_origin(p, d);
-    caster
-        .surface_hit(origin, d)
-        .is_some_and(|hit| !hit.front && !materials.get(hit.material as usize).is_some_and(|m| m.two_sided))
-}
-
-/// Whether a ray along `d` that first meets `triangle` meets the back of a one-sided
-/// face: [`looks_inside`]'s verdict on its hit.
-fn looks_back(caster: &RayCaster<'_>, materials: &[Material], triangle: u32, d: Vec3) -> bool {
-    let material = caster.triangles().material[triangle as usize];
-    !caster.faces_ray(triangle, d) && !materials.get(material as usize).is_some_and(|m| m.two_sided)
+    let met = caster.closest_hit_hinted(origin, d, hint).map(|h| h.triangle);
+    let one_sided =
+        |t: u32| !materials.get(caster.triangles().material[t as usize] as usize).is_some_and(|m| m.two_sided);
+    (met.is_some_and(|t| !caster.faces_ray(t, d) && one_sided(t)), met)
 }
 
 /// Whether a surfel at `p` on a face of normal `n` lies inside a closed solid (the floor
@@ -260,11 +261,11 @@ fn looks_back(caster: &RayCaster<'_>, materials: &[Material], triangle: u32, d: 
 /// (neighbours on one face mostly meet the same one): the probe is then a bounded search.
 fn buried(caster: &RayCaster<'_>, materials: &[Material], p: Vec3, n: Vec3, hint: &mut Option<u32>) -> bool {
     let (t, b) = crate::sampling::orthonormal_basis(n);
-    let inside = |d: Vec3| looks_inside(caster, materials, p, d);
+    let inside = |d: Vec3| looks_inside(caster, materials, p, d, None).0;
     // The normal first (it settles almost every surfel), then rings at 45° and 80°.
-    let along_normal = caster.closest_hit_hinted(crate::raycast::offset_ray_origin(p, n), n, *hint);
-    *hint = along_normal.map(|h| h.triangle);
-    along_normal.is_some_and(|h| looks_back(caster, materials, h.triangle, n))
+    let (along_normal, met) = looks_inside(caster, materials, p, n, *hint);
+    *hint = met;
+    along_normal
         && [(45f32, 0f32), (80.0, 22.5)].into_iter().all(|(polar, turn)| {
             let (sin, cos) = polar.to_radians().sin_cos();
             (0..8).all(|k| {
@@ -436,7 +437,7 @@ pub fn surfelize(
     if let (Some(c), false) = (caster, contacts.is_empty()) {
         let both_ways: Vec<(u32, u32)> =
             contacts.iter().flat_map(|o| [(o.later, o.earlier), (o.earlier, o.later)]).collect();
-        drop_inside(&mut removed, &both_ways, &|t, p| looks_inside(c, materials, p, geometric[t]));
+        drop_inside(&mut removed, &both_ways, &|t, p| looks_inside(c, materials, p, geometric[t], None).0);
         let area_before = total_area;
         follow_kept(&removed, &mut kept_count, &mut total_area, &mut target)?;
         contact_area = area_before - total_area;
