@@ -11,7 +11,7 @@
 //! level, and every base texel under the disk counted (64 points over a footprint of
 //! thousands of texels read only 64 of them).
 
-use crate::texture::{FOOTPRINT_DISK, Sample, Texture, footprint_texels, srgb_to_linear, wrapped_floor};
+use crate::texture::{BilinearCell, FOOTPRINT_DISK, Sample, Texture, bilinear_cell, footprint_texels, srgb_to_linear};
 use glam::{Vec2, Vec4};
 
 /// Lookups a footprint average takes at its pyramid level.
@@ -71,14 +71,10 @@ impl Level {
     /// Bilinear lookup at `uv`, wrapping, v up: [`Texture::bilinear`]'s addressing.
     #[inline]
     fn bilinear(&self, uv: Vec2) -> Vec4 {
-        let x = uv.x * self.width as f32 - 0.5;
-        let y = uv.y * self.height as f32 - 0.5;
-        if !(x.is_finite() && y.is_finite()) {
+        let Some(BilinearCell { x0, x1, y0, y1, tx, ty }) = bilinear_cell(self.width, self.height, uv) else {
             return self.at(0, self.height - 1);
-        }
-        let ((x0, tx), (y0, ty)) = (wrapped_floor(x, self.width), wrapped_floor(y, self.height));
-        let x1 = if x0 + 1 == self.width { 0 } else { x0 + 1 };
-        let y1 = if y0 + 1 == self.height { 0 } else { y0 + 1 };
+        };
+        // Rows are stored from the top, where v = 1.
         let (r0, r1) = (self.height - 1 - y0, self.height - 1 - y1);
         let lower = self.at(x0, r0).lerp(self.at(x1, r0), tx);
         let upper = self.at(x0, r1).lerp(self.at(x1, r1), tx);

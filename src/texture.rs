@@ -83,7 +83,7 @@ fn linear_colour(srgb: &[f32; 256], t: Texel) -> Rgb {
 
 /// ⌊x⌋ wrapped into `0..n`, and x − ⌊x⌋ (`x` finite).
 #[inline]
-pub(crate) fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
+fn wrapped_floor(x: f32, n: u32) -> (u32, f32) {
     if x.abs() < 4.0e18 {
         // Integer floor and remainder: f32::floor is a libm call on baseline x86-64, and
         // fmod costlier still. Exact: a float this size converts to i64 without loss once
@@ -107,6 +107,35 @@ pub(crate) fn footprint_texels(width: u32, height: u32, du: Vec2, dv: Vec2) -> f
     let scale = Vec2::new(width as f32, height as f32);
     let (a, b) = (du * scale, dv * scale);
     std::f32::consts::PI * (a.x * b.y - a.y * b.x).abs()
+}
+
+/// The four texels a bilinear lookup blends: columns `x0`, `x1` and rows `y0`, `y1`
+/// counted up from the bottom (v = 0), wrapped; `tx`, `ty` the weights of `x1` and `y1`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BilinearCell {
+    pub x0: u32,
+    pub x1: u32,
+    pub y0: u32,
+    pub y1: u32,
+    pub tx: f32,
+    pub ty: f32,
+}
+
+/// Where a bilinear lookup at `uv` falls in a `width × height` image (texel centres at
+/// (i + ½)/w, repeating); `None` for a non-finite `uv`. The one addressing of textures
+/// and of their mip levels.
+#[inline]
+pub(crate) fn bilinear_cell(width: u32, height: u32, uv: Vec2) -> Option<BilinearCell> {
+    // Texel centres sit at (i + ½)/w; wrap after shifting by half a texel.
+    let x = uv.x * width as f32 - 0.5;
+    let y = uv.y * height as f32 - 0.5;
+    if !(x.is_finite() && y.is_finite()) {
+        return None;
+    }
+    let ((x0, tx), (y0, ty)) = (wrapped_floor(x, width), wrapped_floor(y, height));
+    let x1 = if x0 + 1 == width { 0 } else { x0 + 1 };
+    let y1 = if y0 + 1 == height { 0 } else { y0 + 1 };
+    Some(BilinearCell { x0, x1, y0, y1, tx, ty })
 }
 
 /// A texture as decoded from its file: the owned form surfelize writes.
@@ -186,15 +215,9 @@ impl<'a> Texture<'a> {
     /// lookups; the table's lazy initialisation is checked once for them all).
     #[inline]
     fn bilinear_with(&self, srgb: &[f32; 256], uv: Vec2) -> Sample {
-        let (w, h) = (self.width as f32, self.height as f32);
-        // Texel centres sit at (i + ½)/w; wrap after shifting by half a texel.
-        let x = uv.x * w - 0.5;
-        let y = uv.y * h - 0.5;
-        if !(x.is_finite() && y.is_finite()) {
+        let Some(BilinearCell { x0, x1, y0, y1, tx, ty }) = bilinear_cell(self.width, self.height, uv) else {
             return self.corner();
-        }
-        let ((x0, tx), (y0, ty)) = (wrapped_floor(x, self.width), wrapped_floor(y, self.height));
-        let (x1, y1) = (if x0 + 1 == self.width { 0 } else { x0 + 1 }, if y0 + 1 == self.height { 0 } else { y0 + 1 });
+        };
         let mut colour = Rgb::ZERO;
         let mut alpha = 0.0;
         for (xx, yy, wt) in
