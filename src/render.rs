@@ -30,7 +30,7 @@
 use crate::Rgb;
 use crate::camera::{Camera, Filter, sample_position};
 use crate::direct_light::{self, LightSet, Receiver, SampleCounts, Scratch};
-use crate::factorized::{self, FactorParams, FactorStats, ReceiverPoint};
+use crate::factorized::{self, FactorParams, FactorStats, KeptCut, ReceiverPoint};
 use crate::gather::{self, GatherParams, GatherStats, GatherTree};
 use crate::material::{Material, MaterialKind};
 use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
@@ -185,6 +185,11 @@ struct Worker {
     pending: Vec<PendingSample>,
     results: Vec<Integral>,
     cluster_results: Vec<Integral>,
+    /// The tile's cluster cuts kept for later passes (the first `cuts_kept` of them; the
+    /// rest are allocations to reuse), and the receivers left to cluster.
+    cuts: Vec<KeptCut>,
+    cuts_kept: usize,
+    unjoined: Vec<u32>,
     stats: RenderStats,
 }
 
@@ -206,6 +211,9 @@ impl Worker {
             pending: Vec::new(),
             results: Vec::new(),
             cluster_results: Vec::new(),
+            cuts: Vec::new(),
+            cuts_kept: 0,
+            unjoined: Vec::new(),
             stats: RenderStats::default(),
         }
     }
@@ -500,7 +508,9 @@ fn refinement_pass(c: u32, n: u32, spacing: u32) -> u32 {
 /// tolerance; the others (contact shadows, edges, small items) are gathered before the
 /// next pass. Where indirect light is smooth, which is most of an image, one receiver in
 /// spacing² carries it (Ward and Heckbert's irradiance caching in screen space,
-/// refined hierarchically as a quadtree of pixels).
+/// refined hierarchically as a quadtree of pixels). When factorized, the passes share
+/// the tile's cluster cuts: a receiver inside a cut of an earlier pass joins it
+/// ([`factorized::KeptCut`]).
 fn gather_receivers(
     scene: &SceneRefs<'_>,
     tree: &GatherTree<'_>,
@@ -512,9 +522,10 @@ fn gather_receivers(
     w.results.clear();
     w.results.resize(n, Integral::default());
     w.to_gather.clear();
+    w.cuts_kept = 0;
     let Some(tolerance) = params.interpolation else {
         w.to_gather.extend(0..n as u32);
-        gather_subset(scene, tree, params, w);
+        gather_subset(scene, tree, params, w, false);
         return;
     };
     // The receivers each pass gathers are scattered (a sixteenth of the pixels, then
@@ -544,7 +555,7 @@ fn gather_receivers(
             w.to_gather.push(i as u32);
         }
     }
-    gather_subset(scene, tree, params, w);
+    gather_subset(scene, tree, params, w, true);
 
     let passes = spacing.trailing_zeros();
     for pass in 1..=passes {
@@ -570,7 +581,7 @@ fn gather_receivers(
                 None => w.to_gather.push(i as u32),
             }
         }
-        gather_subset(scene, tree, params, w);
+        gather_subset(scene, tree, params, w, true);
     }
 }
 
@@ -628,9 +639,15 @@ fn neighbour_mean(
     })
 }
 
+/// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
+/// take 240·R² bytes (61 kB at R 16), so a tile keeps up to 256 cuts there, 16 at R 64.
+const KEPT_CUT_BYTES: usize = 16 << 20;
+
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
-/// alone, or in clusters when factorized.
-fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderParams, w: &mut Worker) {
+/// alone, or in clusters when factorized. With `keep_cuts` (the passes of interpolated
+/// gathering), a receiver inside a cut kept from an earlier pass of the tile joins it,
+/// and the cuts made here are kept for the next passes.
+fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderParams, w: &mut Worker, keep_cuts: bool) {
     let Some(factor) = params.factorized else {
         for &i in &w.to_gather {
             let p = &w.receivers[i as usize];
@@ -639,22 +656,58 @@ fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderPa
         }
         return;
     };
+    let res = params.gather.resolution;
+    let most_kept = if keep_cuts { (KEPT_CUT_BYTES / (240 * res * res)).clamp(1, 256) } else { 0 };
+    w.unjoined.clear();
+    for &i in &w.to_gather {
+        let p = &w.receivers[i as usize];
+        let Some(k) = factorized::admitting_cut(&w.cuts[..w.cuts_kept], p.position, p.normal) else {
+            w.unjoined.push(i);
+            continue;
+        };
+        let cut = &w.cuts[k];
+        w.results[i as usize] = factorized::gather_member(
+            tree,
+            &w.layout,
+            &cut.shared,
+            &mut w.mb,
+            &cut.frontier,
+            p.position,
+            p.normal,
+            &params.gather,
+            &mut w.stats.gather,
+        );
+        w.stats.factorized.receivers += 1;
+        w.stats.factorized.joined += 1;
+    }
     // The distance of what each receiver sees, along its normal (the similarity scale).
     let cap = scene.caster.scene_radius() * 2.0;
     w.gather_points.clear();
-    for &i in &w.to_gather {
+    for &i in &w.unjoined {
         let mut p = w.receivers[i as usize];
         let origin = crate::raycast::offset_ray_origin(p.position, p.normal);
         p.view_distance = scene.caster.closest_hit(origin, p.normal, cap).map_or(cap, |h| h.t);
         w.gather_points.push(p);
     }
     for cluster in factorized::cluster_receivers(&w.gather_points, &factor) {
+        // A cut of one receiver admits no other (its radius is 0): not worth keeping.
+        let keep = cluster.members.len() > 1 && w.cuts_kept < most_kept;
+        if keep && w.cuts.len() == w.cuts_kept {
+            w.cuts.push(KeptCut::new(res));
+        }
+        let (shared, frontier) = if keep {
+            let cut = &mut w.cuts[w.cuts_kept];
+            cut.bounds = cluster.bounds;
+            (&mut cut.shared, &mut cut.frontier)
+        } else {
+            (&mut w.shared, &mut w.frontier)
+        };
         factorized::gather_cluster(
             tree,
             &w.layout,
-            &mut w.shared,
+            shared,
             &mut w.mb,
-            &mut w.frontier,
+            frontier,
             &w.gather_points,
             &cluster,
             &params.gather,
@@ -663,8 +716,9 @@ fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderPa
             &mut w.stats.factorized,
             &mut w.cluster_results,
         );
+        w.cuts_kept += usize::from(keep);
         for (&m, i) in cluster.members.iter().zip(&w.cluster_results) {
-            w.results[w.to_gather[m as usize] as usize] = *i;
+            w.results[w.unjoined[m as usize] as usize] = *i;
         }
     }
 }

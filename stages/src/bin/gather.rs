@@ -248,6 +248,7 @@ fn body(args: Args) -> anyhow::Result<()> {
                 "shared_splats": stats.factorized.shared_splats,
                 "per_receiver_splats": g.splats(),
                 "frontier_nodes_per_cluster": stats.factorized.frontier_nodes as f64 / stats.factorized.clusters.max(1) as f64,
+                "joined_receivers": stats.factorized.joined,
             })),
             "primary_samples": stats.samples,
             "shadow_rays": stats.shadow_rays,
