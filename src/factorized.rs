@@ -54,10 +54,10 @@
 //! ([`KeptCut`]). Interpolated gathering keeps each tile's cuts, and a receiver that a
 //! later pass gathers joins the kept cut that admits it (the nearest centre): it imports
 //! that far field and refines that frontier, and no cut is made for it. Sponza's atrium
-//! (1280×720): 36 % of the receivers join, 28 % fewer cuts, 15 % less gather time, and
-//! the render moves 0.04 points further from the per-receiver gather (1.37 % against
-//! 1.33 %, 640×360); the Cornell box gains less (18 % fewer cuts: most of its cuts are
-//! the first pass's).
+//! (1280×720): 36 % of the gathered receivers join, 28 % fewer cuts, 15 % less gather
+//! time, and the render moves 0.04 points further from the per-receiver gather (1.37 %
+//! against 1.33 %, 640×360); the Cornell box gains less (18 % fewer cuts: most of its
+//! cuts are the first pass's).
 
 use crate::gather::{self, GatherParams, GatherStats, GatherTree};
 use crate::microbuffer::{Integral, Layout, Microbuffer, SphereBuffer};
@@ -416,10 +416,11 @@ pub fn gather_member(
 /// made from: every test of [`cluster_cut`] is made against the bounding sphere and the
 /// normal cone, so a receiver within the sphere, whose normal is within the cone, gets
 /// the shared splats and the frontier a member there would get, with the same error
-/// bound ε. The receivers that interpolation's later passes gather are mostly between
-/// those of the first (three in four on the Cornell box, one in two in Sponza's atrium,
-/// measured), where such a cut already is: they join it instead of paying for a cut of
-/// their own.
+/// bound ε (only the split's ρ ≤ ε·min D, which sizes the frontier, is not rechecked).
+/// The receivers that interpolation's later passes gather lie mostly between those of
+/// the first, where such a cut already is: they join it instead of paying for a cut of
+/// their own (8 822 of the 38 384 receivers the Cornell front gathers, 73 327 of the
+/// 206 358 of Sponza's atrium).
 #[derive(Clone, Debug)]
 pub struct KeptCut {
     pub bounds: ClusterBounds,
@@ -439,7 +440,10 @@ impl KeptCut {
     /// Whether a receiver at `position` with unit `normal` lies within the cut's bounds.
     #[inline]
     pub fn admits(&self, position: Vec3, normal: Vec3) -> bool {
-        self.bounds.centre.distance_squared(position) <= self.bounds.radius * self.bounds.radius
+        // The cone bound (the horizon test's chord) holds for unit normals only.
+        debug_assert!((normal.length_squared() - 1.0).abs() < 1e-3, "{normal}");
+        // The expressions of ClusterBounds::of, so that every member is admitted.
+        position.distance(self.bounds.centre) <= self.bounds.radius
             && normal.dot(self.bounds.axis) >= self.bounds.cone_cos
     }
 }
@@ -579,64 +583,100 @@ mod tests {
 
     #[test]
     fn a_kept_cut_serves_receivers_inside_its_bounds_as_well_as_its_members() {
-        // The room of the test above. A cut is made for 24 members on a disk of radius
-        // 0.05; receivers between them, which are not members, then join it.
-        let (s, l) = room(0.04, |p| Rgb::new(1.0 + p.x, 1.0 + 0.5 * p.y, 1.0 - 0.3 * p.z));
+        // The room of the test above, with a glowing plate hanging 0.1 above a cluster of
+        // 24 members on a disk of radius 0.05 with normals tilted up to 0.1 rad: the
+        // plate is near (frontier), the walls far (shared). Receivers between the
+        // members, which are not members, then join the cut.
+        let (mut s, mut l) = room(0.04, |p| Rgb::new(1.0 + p.x, 1.0 + 0.5 * p.y, 1.0 - 0.3 * p.z));
+        let (centre, normal) = (Vec3::new(0.1, -0.2, 0.0), Vec3::new(0.2, 0.1, 1.0).normalize());
+        let (t, b) = crate::sampling::orthonormal_basis(normal);
+        for j in 0..10 {
+            for i in 0..10 {
+                let (u, v) = (-0.09 + 0.02 * i as f32, -0.09 + 0.02 * j as f32);
+                s.position.push(centre + 0.1 * normal + u * t + v * b);
+                s.normal.push(-normal);
+                s.radius.push(0.02 / PI.sqrt());
+                s.material.push(0);
+                s.reflectance.push(Rgb::ONE);
+                s.triangle.push(0);
+                l.push(Rgb::splat(0.5));
+            }
+        }
         let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
-        let normal = Vec3::new(0.2, 0.1, 1.0).normalize();
-        let members = receivers_near(Vec3::new(0.1, -0.2, 0.0), normal, 0.05, 24);
+        let tilt = |k: usize, most: f32| {
+            let a = 0.7 + k as f32 * 1.9;
+            (normal + most * (a.cos() * t + a.sin() * b)).normalize()
+        };
+        let members: Vec<ReceiverPoint> = receivers_near(centre, normal, 0.05, 24)
+            .into_iter()
+            .enumerate()
+            .map(|(k, r)| ReceiverPoint { normal: tilt(k, 0.1), ..r })
+            .collect();
         let params = GatherParams::default();
         let layout = Layout::new(params.resolution);
         let mut cut = KeptCut::new(params.resolution);
         let all: Vec<u32> = (0..members.len() as u32).collect();
         cut.bounds = ClusterBounds::of(&members, &all);
+        assert!(cut.bounds.cone_cos < 0.999, "the members' normals spread: {:?}", cut.bounds);
         let mut fs = FactorStats::default();
         let factor = FactorParams::default();
         cluster_cut(&gt, &layout, &mut cut.shared, &cut.bounds, &params, &factor, &mut cut.frontier, &mut fs);
         assert!(fs.shared_splats > 100, "most of the room is shared: {fs:?}");
-        // Points of a second spiral, turned against the members' and inside the bounds.
-        let (t, b) = crate::sampling::orthonormal_basis(normal);
+        assert!(!cut.frontier.is_empty(), "the plate is near: {fs:?}");
+        // Points of a second spiral, turned against the members' and inside the bounds,
+        // with normals inside the cone: tilted by less, about other directions.
         let joiners: Vec<ReceiverPoint> = (0..12)
             .map(|k| {
                 let (a, r) = (1.3 + k as f32 * 2.399_963, 0.045 * ((k as f32 + 0.5) / 12.0).sqrt());
-                ReceiverPoint { position: cut.bounds.centre + r * (a.cos() * t + a.sin() * b), ..members[0] }
+                let position = cut.bounds.centre + r * (a.cos() * t + a.sin() * b);
+                ReceiverPoint { position, normal: tilt(k + 40, 0.03), ..members[0] }
             })
             .collect();
         let mut mb = Microbuffer::new(params.resolution);
         let mut gs = GatherStats::default();
         let (alone, _) = gather_each_alone(&gt, &joiners);
-        for (j, want) in joiners.iter().zip(&alone) {
-            assert!(cut.admits(j.position, j.normal), "{j:?} lies inside {:?}", cut.bounds);
-            let got = gather_member(
-                &gt,
-                &layout,
-                &cut.shared,
-                &mut mb,
-                &cut.frontier,
-                j.position,
-                j.normal,
-                &params,
-                &mut gs,
-            );
-            let e = ((got.irradiance - want.irradiance).abs() / want.irradiance).max_element();
-            // The bound the members are held to (shared_far_field_matches_per_receiver_gather).
-            assert!(e < 0.03, "joined {:?}: relative difference {e}", j.position);
-            assert!((got.ambient - want.ambient).abs() < 0.02, "{} vs {}", got.ambient, want.ambient);
-        }
-        // Outside the sphere, or with a normal outside the cone (here the members' one
-        // normal), a receiver does not join; of two cuts that admit it, the nearer does.
+        let (members_alone, _) = gather_each_alone(&gt, &members);
+        // The worst relative difference from gathering alone, over joiners and members.
+        let mut worst = |receivers: &[ReceiverPoint], alone: &[Integral]| {
+            let mut worst = 0.0f32;
+            for (j, want) in receivers.iter().zip(alone) {
+                assert!(cut.admits(j.position, j.normal), "{j:?} lies inside {:?}", cut.bounds);
+                let got = gather_member(
+                    &gt,
+                    &layout,
+                    &cut.shared,
+                    &mut mb,
+                    &cut.frontier,
+                    j.position,
+                    j.normal,
+                    &params,
+                    &mut gs,
+                );
+                worst = worst.max(((got.irradiance - want.irradiance).abs() / want.irradiance).max_element());
+                assert!((got.ambient - want.ambient).abs() < 0.02, "{} vs {}", got.ambient, want.ambient);
+            }
+            worst
+        };
+        let (joiners_worst, members_worst) = (worst(&joiners, &alone), worst(&members, &members_alone));
+        eprintln!("worst relative difference from gathering alone: joiners {joiners_worst}, members {members_worst}");
+        // Measured: joiners 0.020, members 0.034 (the tilted normals resample the far field).
+        assert!(members_worst < 0.05, "members {members_worst}");
+        assert!(joiners_worst <= members_worst, "joiners {joiners_worst} against members {members_worst}");
+        // Outside the sphere, or with a normal outside the cone, a receiver does not
+        // join; of two cuts that admit it, the nearer does.
         let beyond = cut.bounds.centre + 1.01 * cut.bounds.radius * t;
-        assert!(!cut.admits(beyond, normal));
-        assert!(!cut.admits(cut.bounds.centre, (normal + 0.01 * t).normalize()));
+        assert!(!cut.admits(beyond, cut.bounds.axis));
+        assert!(!cut.admits(cut.bounds.centre, tilt(0, 0.2)));
         let mut other = cut.clone();
         other.bounds.centre += 0.5 * cut.bounds.radius * t;
         let cuts = [cut, other];
         let near_other = cuts[1].bounds.centre + 0.1 * cuts[1].bounds.radius * b;
-        assert_eq!(admitting_cut(&cuts, near_other, normal), Some(1));
-        assert_eq!(admitting_cut(&cuts, cuts[0].bounds.centre, normal), Some(0));
-        assert_eq!(admitting_cut(&cuts, beyond + t, normal), None);
+        let axis = cuts[0].bounds.axis;
+        assert_eq!(admitting_cut(&cuts, near_other, axis), Some(1));
+        assert_eq!(admitting_cut(&cuts, cuts[0].bounds.centre, axis), Some(0));
+        assert_eq!(admitting_cut(&cuts, cuts[1].bounds.centre + 1.1 * cuts[1].bounds.radius * t, axis), None);
     }
 
     #[test]

@@ -581,7 +581,8 @@ fn gather_receivers(
                 None => w.to_gather.push(i as u32),
             }
         }
-        gather_subset(scene, tree, params, w, true);
+        // The last pass's cuts would serve no later receiver.
+        gather_subset(scene, tree, params, w, pass < passes);
     }
 }
 
@@ -640,13 +641,15 @@ fn neighbour_mean(
 }
 
 /// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
-/// take 240·R² bytes (61 kB at R 16), so a tile keeps up to 256 cuts there, 16 at R 64.
-const KEPT_CUT_BYTES: usize = 16 << 20;
+/// take 240·R² bytes (61 kB at R 16), so a tile keeps up to 68 cuts at R 16 (it makes
+/// about 9), 4 at R 64, and always at least one.
+const KEPT_CUT_BYTES: usize = 4 << 20;
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
-/// alone, or in clusters when factorized. With `keep_cuts` (the passes of interpolated
-/// gathering), a receiver inside a cut kept from an earlier pass of the tile joins it,
-/// and the cuts made here are kept for the next passes.
+/// alone, or in clusters when factorized. A receiver inside one of the tile's kept cuts
+/// (made by earlier passes of interpolated gathering) joins it; with `keep_cuts`, the
+/// cuts made here are kept for the next passes, but for those of a single receiver and
+/// those beyond the [`KEPT_CUT_BYTES`] cap.
 fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderParams, w: &mut Worker, keep_cuts: bool) {
     let Some(factor) = params.factorized else {
         for &i in &w.to_gather {
@@ -657,7 +660,7 @@ fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderPa
         return;
     };
     let res = params.gather.resolution;
-    let most_kept = if keep_cuts { (KEPT_CUT_BYTES / (240 * res * res)).clamp(1, 256) } else { 0 };
+    let most_kept = if keep_cuts { (KEPT_CUT_BYTES / (240 * res * res)).max(1) } else { 0 };
     w.unjoined.clear();
     for &i in &w.to_gather {
         let p = &w.receivers[i as usize];

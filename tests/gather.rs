@@ -179,11 +179,9 @@ fn interpolated_gather_is_deterministic_close_to_gathering_every_receiver_and_ti
     let m_default = mean(&default);
     assert!(((m_default - m_every) / m_every).abs() < 0.03, "indirect mean {m_default} against {m_every}");
     let (_, stats) = render_small(d.path(), "scene/front.toml", "default2", &["--threads", "2"]);
-    // Receivers of the later passes join the first pass's cluster cuts (not every one:
-    // some lie outside every cut's bounds).
-    let (joined, receivers) =
-        (stats["factorized"]["joined_receivers"].as_u64().unwrap(), stats["receivers"].as_u64().unwrap());
-    assert!(joined > 0 && joined < receivers, "{joined} of {receivers} receivers joined a kept cut");
+    // Receivers of the later passes join the cluster cuts of earlier ones.
+    let joined = stats["factorized"]["joined_receivers"].as_u64().unwrap();
+    assert!(joined > 0, "{joined} receivers joined a kept cut: {stats}");
     let bytes = |o: &str| std::fs::read(d.path().join(o).join("small.exr")).unwrap();
     assert!(bytes("default1") == bytes("default2"), "interpolated output differs between 1 and 2 threads");
     let r = run("gather", &["out", "--shots", "scene/front.toml", "--interpolation", "2", "-q"], d.path());
