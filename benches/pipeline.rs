@@ -158,6 +158,15 @@ fn gather_run(
             g.nodes_visited as f64 / g.receivers.max(1) as f64,
             splat_rate / 1e6
         );
+        let f = &stats.factorized;
+        if f.clusters > 0 {
+            println!(
+                "    {} cluster cuts, {:.1} members each; {:.0} % of gathered receivers joined a kept cut",
+                f.clusters,
+                (f.receivers - f.joined) as f64 / f.clusters as f64,
+                100.0 * f.joined as f64 / g.receivers.max(1) as f64
+            );
+        }
         t
     })
 }
