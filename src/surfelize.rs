@@ -465,7 +465,9 @@ pub fn surfelize(
     let cell = (2.0 * r_max).max(extent / (morton::MAX_COORD as f32 - 1.0)).max(f32::MIN_POSITIVE);
     progress.phase("sort", total as u64);
     let cell_key = |p: Vec3| {
-        let g = ((p - bounds.min) / cell).floor().max(Vec3::ZERO).min(Vec3::splat(morton::MAX_COORD as f32));
+        // Clamped to [0, MAX_COORD] first, the cast's truncation is the floor (without
+        // the libm call `floor` compiles to on baseline x86-64).
+        let g = ((p - bounds.min) / cell).max(Vec3::ZERO).min(Vec3::splat(morton::MAX_COORD as f32));
         morton::encode(g.x as u32, g.y as u32, g.z as u32)
     };
     // Removed candidates take a key past every kept one and are cut off after the sort
