@@ -163,7 +163,7 @@ fn gather_run(
             println!(
                 "    {} cluster cuts, {:.1} members each; {:.0} % of gathered receivers joined a kept cut",
                 f.clusters,
-                (f.receivers - f.joined) as f64 / f.clusters as f64,
+                f.members_per_cluster(),
                 100.0 * f.joined as f64 / g.receivers.max(1) as f64
             );
         }

@@ -109,6 +109,12 @@ impl FactorStats {
         self.frontier_nodes += o.frontier_nodes;
         self.joined += o.joined;
     }
+
+    /// Mean members per cluster: the receivers gathered through clusters, less those
+    /// that joined a kept cut.
+    pub fn members_per_cluster(&self) -> f64 {
+        (self.receivers - self.joined) as f64 / self.clusters.max(1) as f64
+    }
 }
 
 /// One receiver to gather for: position, unit normal, and the distance of what it sees.

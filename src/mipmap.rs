@@ -5,11 +5,11 @@
 //! pairs with the first, as the texture repeats) by the mean of 2×2 texels, taken in
 //! *linear* colour (averaging the sRGB codes would darken every edge) and kept there,
 //! as 16-bit fractions ([`Level`]); alpha is averaged as it is. A footprint covering T
-//! texels of the base covers T/4^l of level l, so its mean over the disk can be taken at the level where it covers
-//! 4–16 texels from [`FOOTPRINT_SAMPLES`] bilinear lookups, instead of up to 64 lookups
-//! scattered over the base: a quarter of the reads, all of them from a small, cached
-//! level, and every base texel under the disk counted (64 points over a footprint of
-//! thousands of texels read only 64 of them).
+//! texels of the base covers T/4^l of level l, so its mean over the disk can be taken
+//! at the level where it covers 4–16 texels from [`FOOTPRINT_SAMPLES`] bilinear
+//! lookups, instead of up to 64 lookups scattered over the base: a quarter of the
+//! reads, all of them from a small, cached level, and every base texel under the disk
+//! counted (64 points over a footprint of thousands of texels read only 64 of them).
 
 use crate::texture::{BilinearCell, FOOTPRINT_DISK, Sample, Texture, bilinear_cell, footprint_texels, srgb_to_linear};
 use glam::{Vec2, Vec4};

@@ -244,8 +244,7 @@ fn body(args: Args) -> anyhow::Result<()> {
                 "normal_bucket_spread_degrees": pbgi::factorized::MAX_BUCKET_SPREAD_DEGREES,
                 "clusters": stats.factorized.clusters,
                 // Members: the receivers that joined a kept cut are counted apart.
-                "receivers_per_cluster": (stats.factorized.receivers - stats.factorized.joined) as f64
-                    / stats.factorized.clusters.max(1) as f64,
+                "receivers_per_cluster": stats.factorized.members_per_cluster(),
                 "cut_nodes_per_cluster": stats.factorized.cut_nodes as f64 / stats.factorized.clusters.max(1) as f64,
                 "shared_splats": stats.factorized.shared_splats,
                 "per_receiver_splats": g.splats(),
