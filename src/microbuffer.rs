@@ -359,6 +359,25 @@ fn is_far_side(s: &SplatSurface, l: Rgb) -> bool {
     s.normal.dot(s.point) > 0.0 && l == Rgb::ZERO
 }
 
+/// Whether surface `s` lies on the receiver's side of surface `f`'s plane (the receiver
+/// at the origin of the splat points, clearly off that plane), by more than both
+/// tolerances: no part of it can be behind `f`.
+#[inline]
+fn in_front_of(s: &SplatSurface, f: &SplatSurface) -> bool {
+    let receiver_side = -f.normal.dot(f.point);
+    let side = f.normal.dot(s.point - f.point);
+    receiver_side * side > 0.0 && receiver_side.abs() > f.tolerance && side.abs() > f.tolerance + s.tolerance
+}
+
+/// Whether surface `s` lies on the receiver's side of both `a`'s and `b`'s planes:
+/// whatever its depth, neither can hide it, so where the three share a texel they lie
+/// side by side (a wall, the floor and a side wall meeting at a corner), not one behind
+/// another.
+#[inline]
+fn beside(s: &SplatSurface, a: &SplatSurface, b: &SplatSurface) -> bool {
+    in_front_of(s, a) && in_front_of(s, b)
+}
+
 /// Whether splat surface `s` is the surface `f` already in a texel: facing alike, and on
 /// `f`'s plane within both tolerances or within the sagitta |offset|·|n_f − n|/2 of a
 /// smooth surface bending from one normal to the other (a concave bowl seen at grazing).
@@ -515,7 +534,11 @@ impl Microbuffer {
     ///   has gaps inside its outline, the far side fills them (what lies beyond a box or
     ///   a wall does not show through); at a silhouette it hides nothing more (a box's
     ///   sides, seen from above inside its top's outline, must not darken the floor
-    ///   around it: they did by 12–23 % of the silhouette texels);
+    ///   around it: they did by 12–23 % of the silhouette texels). But only a far side
+    ///   beyond the front's plane can be behind the front: one on the receiver's side of
+    ///   it ([`in_front_of`]) lies beside it, as a thin wall's back does beside the side
+    ///   wall or the floor it meets (nested, the two left a third of such corner texels
+    ///   open to the lit room beyond the wall);
     /// - anything else takes what it covers of the open part first: side by side with
     ///   what is in front, as where a floor meets the wall in front of it.
     ///
@@ -530,7 +553,7 @@ impl Microbuffer {
             return (s1 + share * er, c1 + share * cr);
         }
         let (s2, c2, o2) = (self.texels[t].radiance2, self.texels[t].coverage2, self.texels[t].occlusion2.min(1.0));
-        let far_side = is_far_side(&self.front2[t], s2);
+        let far_side = is_far_side(&self.front2[t], s2) && !in_front_of(&self.front2[t], &self.front[t]);
         // The share of the texel the second layer covers that the front left open.
         let seen2 = if far_side { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
         let frac2 = seen2 / o2;
@@ -607,13 +630,15 @@ impl Microbuffer {
         }
         if z < self.texels[t].depth {
             // A nearer surface: the old nearest becomes the second, and the old second,
-            // with what it left open, joins the rest behind.
-            self.demote_second(t);
-            self.texels[t].depth2 = self.texels[t].depth;
-            self.texels[t].radiance2 = self.texels[t].radiance;
-            self.texels[t].coverage2 = self.texels[t].coverage;
-            self.texels[t].occlusion2 = self.texels[t].occlusion;
-            self.front2[t] = self.front[t];
+            // with what it left open, joins the rest behind (or stays beside it).
+            let (old_front, new_front) = (self.front[t], *surface);
+            let (ks, kc, ko) = self.take_second(t, &new_front, &old_front);
+            let x = &mut self.texels[t];
+            x.depth2 = x.depth;
+            x.radiance2 = x.radiance + ks;
+            x.coverage2 = x.coverage + kc;
+            x.occlusion2 = x.occlusion + ko;
+            self.front2[t] = old_front;
             self.set_front(t, a, o, l, z, surface);
             return;
         }
@@ -628,8 +653,17 @@ impl Microbuffer {
             self.texels[t].occlusion2 += o;
             self.texels[t].depth2 = self.texels[t].depth2.min(z);
         } else if z < self.texels[t].depth2 {
-            self.demote_second(t);
+            let front = self.front[t];
+            let (ks, kc, ko) = self.take_second(t, &front, surface);
             self.set_second(t, a, o, l, z, surface);
+            let x = &mut self.texels[t];
+            (x.radiance2, x.coverage2, x.occlusion2) = (x.radiance2 + ks, x.coverage2 + kc, x.occlusion2 + ko);
+        } else if beside(surface, &self.front[t], &self.front2[t]) {
+            // Farther than both, yet neither can hide it: it lies beside them (a third
+            // face meeting them at a corner), and shares the second layer.
+            self.texels[t].radiance2 += a * l;
+            self.texels[t].coverage2 += a;
+            self.texels[t].occlusion2 += o;
         } else {
             // Beyond both: seen through what they leave open, in the end.
             self.add_behind(t, a, l, surface);
@@ -648,6 +682,21 @@ impl Microbuffer {
             self.texels[t].behind += a * l;
             self.texels[t].behind_cover += a;
         }
+    }
+
+    /// Empties texel `t`'s second layer for a new second surface, with `front` the
+    /// texel's nearest surface after the change: the old second goes to the rest
+    /// ([`Self::demote_second`]), unless it lies beside both `front` and `incoming`
+    /// ([`beside`]); then its radiance, coverage and enlarged coverage are returned, to
+    /// stay in the second layer with the incoming surface. Zero otherwise.
+    #[inline]
+    fn take_second(&mut self, t: usize, front: &SplatSurface, incoming: &SplatSurface) -> (Rgb, f32, f32) {
+        let x = &self.texels[t];
+        if x.occlusion2 > 0.0 && beside(&self.front2[t], front, incoming) {
+            return (x.radiance2, x.coverage2, x.occlusion2);
+        }
+        self.demote_second(t);
+        (Rgb::ZERO, 0.0, 0.0)
     }
 
     /// Folds the second surface, with what it leaves open of the rest, into the rest;
@@ -982,6 +1031,55 @@ mod tests {
         mb.splat_square(&l, dir, 2.0, sub(0.7), Rgb::ONE, &facing(2.0));
         assert!((mb.texel_energy(t).x - 0.7).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn surfaces_meeting_at_a_corner_lie_side_by_side_not_one_behind_another() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        let t = 5 * 16 + 7;
+        let dir = l.direction[t];
+        let (u, w) = orthonormal_basis(dir);
+        let sub = |share: f32| share * l.texel_solid_angle;
+        let plane = |point: Vec3, normal: Vec3| SplatSurface { point, normal, tolerance: 0.01 };
+        // A side wall along the view (plane u = −0.1, facing the receiver) over half the
+        // texel, a thin wall's back (turned away, black) meeting it at the corner over the
+        // other half, and the lit room beyond the wall: the two close the texel.
+        let side_wall = plane(dir - 0.1 * u, u);
+        let wall_back = plane(1.5 * dir, dir);
+        let lit_room = plane(3.0 * dir - 0.3 * u, -dir);
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.5), Rgb::ZERO, &side_wall);
+        mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &wall_back);
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &lit_room);
+        assert!(mb.texel_energy(t).x < 1e-4, "light through the corner: {}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+        // The same back beyond the side wall's plane is a far side inside its outline
+        // (nested): the open half shows the room, as at a silhouette.
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.5), Rgb::ZERO, &side_wall);
+        mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &plane(1.5 * dir - 0.3 * u, dir));
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &lit_room);
+        assert!((mb.texel_energy(t).x - 0.5).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // Three faces at a corner (side wall 40 %, floor 30 %, the wall they meet 30 %,
+        // each on the receiver's side of the others' planes) and the lit room beyond:
+        // the third is beside the two layers, not behind them, in whatever order the
+        // splats come.
+        let floor = plane(1.2 * dir - 0.1 * w, w);
+        let wall = plane(1.5 * dir, -dir);
+        for order in [[0, 1, 2, 3], [0, 2, 1, 3], [2, 0, 1, 3], [3, 0, 1, 2], [3, 2, 1, 0]] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            for k in order {
+                match k {
+                    0 => mb.splat_square(&l, dir, 1.0, sub(0.4), Rgb::ZERO, &side_wall),
+                    1 => mb.splat_square(&l, dir, 1.2, sub(0.3), Rgb::ZERO, &floor),
+                    2 => mb.splat_square(&l, dir, 1.5, sub(0.3), Rgb::ZERO, &wall),
+                    _ => mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &lit_room),
+                }
+            }
+            assert!(mb.texel_energy(t).x < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
+            assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4, "order {order:?}: {}", mb.texel_cover(t));
+        }
     }
 
     #[test]

@@ -129,7 +129,9 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// left room only. No path of light reaches the right room, so its render must be black
 /// but for leaks through the wall; the bound is a fraction of the lit room's brightness.
 /// Direct light is exact (0: shadow rays are watertight); gathered light leaks
-/// 0.32–0.46 % with the sheets facing each other and 0.19–0.28 % facing out (measured;
+/// 0.29–0.43 % with the sheets facing each other and 0.17–0.28 % facing out (measured;
+/// 0.32–0.46 % and 0.19–0.29 % before faces meeting at a corner counted as side by side
+/// in a texel, not the wall's back as nested behind the side wall or floor it meets;
 /// 0.88–0.96 % before the microbuffer kept a second layer, the wall's far sheet, to fill
 /// the gaps that the near sheet's splats leave at grazing angles; 0.38–0.49 % facing
 /// each other before a splat beyond the second layer's plane went behind it, where the
