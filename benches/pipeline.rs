@@ -171,15 +171,17 @@ fn gather_run(
     })
 }
 
-/// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128², per-receiver
-/// and factorized, against path-traced frames of the same path length.
+/// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128² (or the side
+/// `PBGI_FLICKER_SIZE` names), per-receiver and factorized, against path-traced frames
+/// of the same path length.
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
+    let size: usize = std::env::var("PBGI_FLICKER_SIZE").ok().and_then(|s| s.parse().ok()).unwrap_or(128);
     with_scene_refs(scene, caster, baked, |refs, lights| {
         let camera = |t: usize| {
             let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);
-            Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, 128, 128)
+            Camera::look_at(eye, eye - Vec3::new(0.0, 0.0, 3.9), Vec3::Y, 39.3077, size as u32, size as u32)
         };
         let sampler = pbgi::path_tracer::LightSampler::new(lights, caster, 2.0);
         let tracer = pbgi::path_tracer::Tracer {
@@ -193,7 +195,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
         let reference: Vec<Vec<Vec3>> = (0..10)
             .map(|t| {
                 let c = camera(t);
-                let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
+                let mut sums = vec![pbgi::path_tracer::PixelSum::default(); size * size];
                 pbgi::path_tracer::render_pass(&tracer, &c, 0, spp, &mut sums);
                 sums.iter().map(|s| s.indirect / spp as f32).collect()
             })
@@ -231,13 +233,13 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
         };
         let reference2: Vec<Vec<Vec3>> = (0..10)
             .map(|t| {
-                let mut sums = vec![pbgi::path_tracer::PixelSum::default(); 128 * 128];
+                let mut sums = vec![pbgi::path_tracer::PixelSum::default(); size * size];
                 pbgi::path_tracer::render_pass(&tracer2, &camera(t), 0, spp, &mut sums);
                 sums.iter().map(|s| s.indirect / spp as f32).collect()
             })
             .collect();
         println!(
-            "flicker of the indirect layer, Cornell box 128², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4} (reference noise floor {:.4})   goal: factorized no worse",
+            "flicker of the indirect layer, Cornell box {size}², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4} (reference noise floor {:.4})   goal: factorized no worse",
             pbgi::metrics::flicker(&f_alone, &reference),
             pbgi::metrics::flicker(&f_shared, &reference),
             pbgi::metrics::flicker(&f_default, &reference),
