@@ -389,7 +389,7 @@ pub(crate) fn splat_cluster(
     let d = d2 * inv_d;
     // How far the cluster's neighbours may lie off its plane: its spread of normals.
     let spread = (1.0 - n.cone_cos * n.cone_cos).max(0.0).sqrt();
-    let surface = SplatSurface { point: v, normal: n.axis, tolerance: n.radius * (spread + 0.1) };
+    let surface = SplatSurface { point: v, normal: n.axis, tolerance: n.radius * (spread + 0.1), disk_radius: 0.0 };
     mb.splat_square(layout, local, d, omega, radiance, &surface);
     stats.cluster_splats += 1;
 }
@@ -434,7 +434,7 @@ pub(crate) fn splat_surfel(
         return;
     }
     let d = d2 * inv_d;
-    let surface = SplatSurface { point: v, normal: s.normal, tolerance: 0.5 * r };
+    let surface = SplatSurface { point: v, normal: s.normal, tolerance: 0.5 * r, disk_radius: r };
     mb.splat_square(layout, local, d, solid_angle, radiance, &surface);
     stats.disk_splats += 1;
 }

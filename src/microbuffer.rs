@@ -323,13 +323,15 @@ impl SphereBuffer {
 }
 
 /// The surface a splat lies on, in world axes: a point of it (the splat's centre, as an
-/// offset from the buffer's origin), its unit normal, and how far a neighbouring splat of the same surface may be
-/// off its plane (curvature, a cluster's spread).
+/// offset from the buffer's origin), its unit normal, how far a neighbouring splat of
+/// the same surface may be off its plane (curvature, a cluster's spread), and the
+/// splat's radius if it is a disk (0 for a cluster: see [`Microbuffer::beyond_second`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SplatSurface {
     pub point: Vec3,
     pub normal: Vec3,
     pub tolerance: f32,
+    pub disk_radius: f32,
 }
 
 /// What a finished buffer integrates to.
@@ -397,8 +399,8 @@ impl Microbuffer {
         Microbuffer {
             res,
             texels: vec![Texel::EMPTY; n],
-            front: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
-            front2: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0 }; n],
+            front: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0, disk_radius: 0.0 }; n],
+            front2: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0, disk_radius: 0.0 }; n],
             frame: [Vec3::X, Vec3::Y, Vec3::Z],
             stack: Vec::new(),
             origin: Vec3::ZERO,
@@ -565,13 +567,14 @@ impl Microbuffer {
     /// on the side away from the receiver (which sits at the origin of the splat
     /// points), by more than both tolerances: hidden by it as far as it covers the
     /// texel. A far side (a sheet seen from behind) counts: it is as opaque as a near
-    /// side. Only while the second surface's first splat, if a disk (tolerance half its
-    /// radius), subtends less than a texel (π·(2·tolerance)² / d² < 2π/R²): a nearer
-    /// disk is in the near field, where its own outline, not its plane, says what it
-    /// hides (a disk at a convex edge pokes past it, and its plane would hide everything
-    /// beyond; Sponza's audit at R 32 lost 1 % of its light that way). A cluster's
-    /// tolerance is its thickness, smaller than its size, so the test keeps its plane:
-    /// it is splatted only where it is small, and flat where its plane matters. And not
+    /// side. Only while the second surface's first splat, if a disk, subtends less than
+    /// a texel (π·r² / d² < 2π/R²): a nearer disk is in the near field, where its own
+    /// outline, not its plane, says what it hides (a disk at a convex edge pokes past
+    /// it, and its plane would hide everything beyond; Sponza's audit at R 32 lost 1 %
+    /// of its light that way). A cluster keeps its plane whatever its tolerance: it is
+    /// splatted only where it is small, and flat where its plane matters (a corner's
+    /// cluster, of wide spread and so wide tolerance, had let the lit side of a thin
+    /// wall through onto the dark side's floor, which continues under the wall). And not
     /// when the receiver lies on that plane, where its side of it is rounding. Even a
     /// splat that the bend test would put on the second surface's smooth continuation
     /// goes behind: keeping those on the second layer made the Cornell box darker.
@@ -581,7 +584,7 @@ impl Microbuffer {
             return false;
         }
         let f = &self.front2[t];
-        let size_in_texels = 2.0 * f.tolerance * self.res as f32;
+        let size_in_texels = f.disk_radius * self.res as f32;
         if 2.0 * f.point.length_squared() < size_in_texels * size_in_texels {
             return false;
         }
@@ -791,7 +794,7 @@ impl Microbuffer {
         let axis = if dist > 0.0 { local_c / dist } else { Vec3::Z };
         let denom_sign = local_n.dot(local_c);
         let spacing = 0.5 * layout.texel_solid_angle.sqrt();
-        let surface = SplatSurface { point: rel, normal, tolerance: 0.5 * radius };
+        let surface = SplatSurface { point: rel, normal, tolerance: 0.5 * radius, disk_radius: radius };
         let mut tested = 0;
         for t in 0..layout.direction.len() {
             let d = layout.direction[t];
@@ -979,8 +982,8 @@ mod tests {
         // A texel's centre direction, so that splats under a texel stay in it.
         let t = 5 * 16 + 7;
         let dir = l.direction[t];
-        let facing = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01 };
-        let away = |d: f32| SplatSurface { point: dir * d, normal: dir, tolerance: 0.01 };
+        let facing = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
+        let away = |d: f32| SplatSurface { point: dir * d, normal: dir, tolerance: 0.01, disk_radius: 0.02 };
         let sub = |share: f32| share * l.texel_solid_angle;
         // A dark near face with a 20 % gap, the box's far side (turned away, black) behind
         // it, and a lit wall beyond: the far side fills the gap.
@@ -1041,7 +1044,7 @@ mod tests {
         let dir = l.direction[t];
         let (u, w) = orthonormal_basis(dir);
         let sub = |share: f32| share * l.texel_solid_angle;
-        let plane = |point: Vec3, normal: Vec3| SplatSurface { point, normal, tolerance: 0.01 };
+        let plane = |point: Vec3, normal: Vec3| SplatSurface { point, normal, tolerance: 0.01, disk_radius: 0.02 };
         // A side wall along the view (plane u = −0.1, facing the receiver) over half the
         // texel, a thin wall's back (turned away, black) meeting it at the corner over the
         // other half, and the lit room beyond the wall: the two close the texel.
@@ -1091,8 +1094,8 @@ mod tests {
         // A floor seen edge-on along the texel (its plane holds the line of sight), and
         // a black wall standing on it 1.5 away, facing the receiver.
         let floor_normal = dir.cross(Vec3::X).normalize();
-        let floor = |d: f32| SplatSurface { point: dir * d, normal: floor_normal, tolerance: 0.01 };
-        let wall = SplatSurface { point: dir * 1.5, normal: -dir, tolerance: 0.01 };
+        let floor = |d: f32| SplatSurface { point: dir * d, normal: floor_normal, tolerance: 0.01, disk_radius: 0.02 };
+        let wall = SplatSurface { point: dir * 1.5, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
         let sub = |share: f32| share * l.texel_solid_angle;
         // The dark near floor over 30 % of the texel, the wall over half, and the lit
         // floor beyond the wall over all of it: it shows only through the open 20 %,
@@ -1120,18 +1123,27 @@ mod tests {
         // A second surface in the near field (tolerance 0.01: a disk of radius 0.02,
         // which 0.05 away would span several texels): its plane is no stand-in for its
         // outline, and the floor beyond joins the near floor as before.
-        let close = SplatSurface { point: dir * 0.05, normal: -dir, tolerance: 0.01 };
+        let close = SplatSurface { point: dir * 0.05, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 0.03, sub(0.3), Rgb::ZERO, &floor(0.03));
         mb.splat_square(&l, dir, 0.05, sub(0.5), Rgb::ZERO, &close);
         mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
         assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // A cluster keeps its plane whatever its tolerance (a corner's, 0.2, which as a
+        // disk's would be one of radius 0.4 spanning several texels at 1.5): the floor
+        // beyond it is hidden as beyond the wall.
+        let corner = SplatSurface { tolerance: 0.2, disk_radius: 0.0, ..wall };
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
+        mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &corner);
+        mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
+        assert!((mb.texel_energy(t).x - 0.2).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         // A splat nearer than the front is the new front, whatever plane it lies past
         // (its centre beyond the wall, its depth 0.5): all its light is seen.
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
         mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &wall);
-        let past = SplatSurface { point: dir * 2.0, normal: -dir, tolerance: 0.01 };
+        let past = SplatSurface { point: dir * 2.0, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
         mb.splat_square(&l, dir, 0.5, sub(1.0), Rgb::ONE, &past);
         assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         // A receiver within tolerance of the second surface's plane (a sheet seen
@@ -1139,8 +1151,12 @@ mod tests {
         // joins the near floor as before.
         let w = floor_normal.cross(dir).normalize();
         let sheet_normal = (1.5 * w - 0.3 * dir).normalize();
-        let sheet =
-            SplatSurface { point: 1.5 * dir + 0.3 * w - 0.005 * sheet_normal, normal: sheet_normal, tolerance: 0.01 };
+        let sheet = SplatSurface {
+            point: 1.5 * dir + 0.3 * w - 0.005 * sheet_normal,
+            normal: sheet_normal,
+            tolerance: 0.01,
+            disk_radius: 0.02,
+        };
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
         mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &sheet);
@@ -1156,7 +1172,7 @@ mod tests {
         let dir = Vec3::new(0.1, 0.2, 1.0).normalize();
         // A splat within a texel: coverage and occlusion are its solid angle, in texels.
         let omega = 0.3 * l.texel_solid_angle;
-        let on = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01 };
+        let on = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
         mb.splat_square(&l, dir, 1.0, omega, Rgb::ONE, &on(1.0));
         let cov: f32 = mb.texels.iter().map(|x| x.coverage).sum();
         assert!((cov - 0.3).abs() < 1e-5, "{cov}");
