@@ -177,7 +177,8 @@ fn gather_run(
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
-    let size: usize = std::env::var("PBGI_FLICKER_SIZE").ok().and_then(|s| s.parse().ok()).unwrap_or(128);
+    let size: usize =
+        std::env::var("PBGI_FLICKER_SIZE").ok().and_then(|s| s.parse().ok()).filter(|&s| s > 0).unwrap_or(128);
     with_scene_refs(scene, caster, baked, |refs, lights| {
         let camera = |t: usize| {
             let eye = Vec3::new(-0.09 + 0.02 * t as f32, 0.0, 3.9);

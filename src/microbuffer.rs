@@ -362,8 +362,11 @@ fn is_far_side(s: &SplatSurface, l: Rgb) -> bool {
 }
 
 /// Whether surface `s` lies on the receiver's side of surface `f`'s plane (the receiver
-/// at the origin of the splat points, clearly off that plane), by more than both
-/// tolerances: no part of it can be behind `f`.
+/// at the origin of the splat points, clearly off that plane): the point of `s` (its
+/// first splat's centre) by more than both tolerances, so that `s` is not behind `f`
+/// but for what a splat straddling the plane reaches past it. Unlike
+/// [`Microbuffer::beyond_second`] it trusts a near-field disk's plane too; the error
+/// goes towards hiding more, not leaking.
 #[inline]
 fn in_front_of(s: &SplatSurface, f: &SplatSurface) -> bool {
     let receiver_side = -f.normal.dot(f.point);
@@ -635,7 +638,8 @@ impl Microbuffer {
             // A nearer surface: the old nearest becomes the second, and the old second,
             // with what it left open, joins the rest behind (or stays beside it).
             let (old_front, new_front) = (self.front[t], *surface);
-            let (ks, kc, ko) = self.take_second(t, &new_front, &old_front);
+            let old_far_side = is_far_side(&old_front, self.texels[t].radiance);
+            let (ks, kc, ko) = self.take_second(t, &new_front, &old_front, old_far_side);
             let x = &mut self.texels[t];
             x.depth2 = x.depth;
             x.radiance2 = x.radiance + ks;
@@ -657,13 +661,18 @@ impl Microbuffer {
             self.texels[t].depth2 = self.texels[t].depth2.min(z);
         } else if z < self.texels[t].depth2 {
             let front = self.front[t];
-            let (ks, kc, ko) = self.take_second(t, &front, surface);
+            let (ks, kc, ko) = self.take_second(t, &front, surface, is_far_side(surface, l));
             self.set_second(t, a, o, l, z, surface);
             let x = &mut self.texels[t];
             (x.radiance2, x.coverage2, x.occlusion2) = (x.radiance2 + ks, x.coverage2 + kc, x.occlusion2 + ko);
-        } else if beside(surface, &self.front[t], &self.front2[t]) {
+        } else if beside(surface, &self.front[t], &self.front2[t])
+            && is_far_side(surface, l) == is_far_side(&self.front2[t], self.texels[t].radiance2)
+        {
             // Farther than both, yet neither can hide it: it lies beside them (a third
-            // face meeting them at a corner), and shares the second layer.
+            // face meeting them at a corner), and shares the second layer. Only a far
+            // side with a far side, and a near one with a near one: the layer's first
+            // surface says which it is, nested in the front's outline or not, and
+            // whether it goes or joins the rest when a nearer one displaces it.
             self.texels[t].radiance2 += a * l;
             self.texels[t].coverage2 += a;
             self.texels[t].occlusion2 += o;
@@ -687,15 +696,26 @@ impl Microbuffer {
         }
     }
 
-    /// Empties texel `t`'s second layer for a new second surface, with `front` the
-    /// texel's nearest surface after the change: the old second goes to the rest
-    /// ([`Self::demote_second`]), unless it lies beside both `front` and `incoming`
-    /// ([`beside`]); then its radiance, coverage and enlarged coverage are returned, to
-    /// stay in the second layer with the incoming surface. Zero otherwise.
+    /// Empties texel `t`'s second layer for a new second surface `incoming` (a far side
+    /// if `incoming_far_side`), with `front` the texel's nearest surface after the
+    /// change: the old second goes to the rest ([`Self::demote_second`]), unless it lies
+    /// beside both `front` and `incoming` ([`beside`]) and is a far side as `incoming`
+    /// is or is not; then its radiance, coverage and enlarged coverage are returned, to
+    /// stay in the second layer with the incoming surface. Zero otherwise. (An empty
+    /// layer's surface is stale, never read: `occlusion2` says whether there is one.)
     #[inline]
-    fn take_second(&mut self, t: usize, front: &SplatSurface, incoming: &SplatSurface) -> (Rgb, f32, f32) {
+    fn take_second(
+        &mut self,
+        t: usize,
+        front: &SplatSurface,
+        incoming: &SplatSurface,
+        incoming_far_side: bool,
+    ) -> (Rgb, f32, f32) {
         let x = &self.texels[t];
-        if x.occlusion2 > 0.0 && beside(&self.front2[t], front, incoming) {
+        if x.occlusion2 > 0.0
+            && is_far_side(&self.front2[t], x.radiance2) == incoming_far_side
+            && beside(&self.front2[t], front, incoming)
+        {
             return (x.radiance2, x.coverage2, x.occlusion2);
         }
         self.demote_second(t);

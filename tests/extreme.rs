@@ -128,9 +128,9 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// facing each other or facing out as a thin solid's faces), with a lamp in the left room
 /// only. No path of light reaches the right room, so its render must be black but for leaks
 /// through the wall; the bound is a fraction of the lit room's brightness. Direct light is
-/// exact (0: shadow rays are watertight); gathered light leaks 0.26–0.41 % with the sheets
-/// facing each other and 0.15–0.27 % facing out (measured; 0.29–0.43 % and 0.17–0.28 %
-/// before a cluster's plane hid what lies beyond it however wide its tolerance; 0.32–0.46 %
+/// exact (0: shadow rays are watertight); gathered light leaks 0.26–0.40 % with the sheets
+/// facing each other and 0.16–0.27 % facing out (measured; 0.29–0.43 % and 0.17–0.28 %
+/// before a cluster's plane hid what lies beyond it however wide its tolerance; 0.32–0.45 %
 /// and 0.19–0.29 % before faces meeting at a corner counted as side by side in a texel, not
 /// the wall's back as nested behind the side wall or floor it meets; 0.88–0.96 % before the
 /// microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the near
