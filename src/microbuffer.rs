@@ -636,7 +636,8 @@ impl Microbuffer {
         }
         if z < self.texels[t].depth {
             // A nearer surface: the old nearest becomes the second, and the old second,
-            // with what it left open, joins the rest behind (or stays beside it).
+            // with what it left open, joins the rest behind (or, beside both, stays in
+            // the second layer).
             let (old_front, new_front) = (self.front[t], *surface);
             let old_far_side = is_far_side(&old_front, self.texels[t].radiance);
             let (ks, kc, ko) = self.take_second(t, &new_front, &old_front, old_far_side);
@@ -1103,6 +1104,17 @@ mod tests {
             assert!(mb.texel_energy(t).x < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
             assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4, "order {order:?}: {}", mb.texel_cover(t));
         }
+        // A facing face beside the side wall and the wall's back (20 %; its centre off
+        // the texel's axis, nearer than the back's plane) does not share the back's
+        // layer: a far side goes when a nearer face (20 %) displaces it, and would have
+        // taken the face with it (cover 0.6, not 0.2 + 0.4 + 0.2).
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.0, sub(0.4), Rgb::ZERO, &side_wall);
+        mb.splat_square(&l, dir, 1.5, sub(0.3), Rgb::ZERO, &wall_back);
+        mb.splat_square(&l, dir, 1.8, sub(0.2), Rgb::ZERO, &plane(1.4 * dir + 0.5 * w, -dir));
+        assert!((mb.texel_cover(t) - 0.9).abs() < 1e-4, "{}", mb.texel_cover(t));
+        mb.splat_square(&l, dir, 0.5, sub(0.2), Rgb::ZERO, &plane(0.5 * dir, -dir));
+        assert!((mb.texel_cover(t) - 0.8).abs() < 1e-4, "{}", mb.texel_cover(t));
     }
 
     #[test]
