@@ -137,7 +137,7 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// sheet's splats leave at grazing angles; 0.38–0.49 % facing each other before a splat
 /// beyond the second layer's plane went behind it, where the side walls and the floor,
 /// continuing through the wall into the lit room, had joined the dark room's nearest
-/// surface). The issue asks for no leak: this bound is a guard against it growing, not the
+/// surface). The issue asks for no leak: the bound is a guard against it growing, not the
 /// goal.
 #[test]
 fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
@@ -181,7 +181,9 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
             eprintln!("thin wall, sheets {sheets} {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
             assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
             assert_eq!(direct, 0.0, "sheets {sheets}: direct light through the wall");
-            assert!(leak < 1e-2, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
+            // 25 % above the largest measured (4.02e-3), so that a change that lets
+            // more through fails here rather than going unnoticed.
+            assert!(leak < 5e-3, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
         }
     }
     // What a dark-room floor receiver gathers, beside ray casting, which finds it unlit:
