@@ -558,12 +558,21 @@ impl Microbuffer {
             return (s1 + share * er, c1 + share * cr);
         }
         let (s2, c2, o2) = (self.texels[t].radiance2, self.texels[t].coverage2, self.texels[t].occlusion2.min(1.0));
-        let far_side = is_far_side(&self.front2[t], s2) && !in_front_of(&self.front2[t], &self.front[t]);
         // The share of the texel the second layer covers that the front left open.
-        let seen2 = if far_side { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
+        let seen2 = if self.second_is_nested(t) { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
         let frac2 = seen2 / o2;
         let share = seen_share(o1 + seen2, cr);
         (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
+    }
+
+    /// Whether texel `t`'s second layer is a far side nested in its front's outline
+    /// ([`Self::composite`]): turned away and black, and not on the receiver's side of
+    /// the front's plane. False without a second layer.
+    #[inline]
+    pub fn second_is_nested(&self, t: usize) -> bool {
+        self.texels[t].occlusion2 > 0.0
+            && is_far_side(&self.front2[t], self.texels[t].radiance2)
+            && !in_front_of(&self.front2[t], &self.front[t])
     }
 
     /// Whether splat surface `s` lies beyond the plane of texel `t`'s second surface,

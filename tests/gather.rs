@@ -225,6 +225,21 @@ fn writes_the_microbuffer_a_pixel_sees() {
     let cover = mb.channel("coverage.Y").unwrap();
     assert!(cover.iter().sum::<f32>() > 0.5 * cover.len() as f32);
     assert!(d.path().join("out/small.mb-20-16.png").exists());
+    // The layers before compositing, texel for texel with the composite: where a texel
+    // has only its front layer, what it holds is that layer's energy and coverage.
+    let layer = |name: &str| mb.channel(name).unwrap_or_else(|| panic!("no channel {name}"));
+    let (front_g, front_c) = (layer("front.G"), layer("front_coverage.Y"));
+    let (second_c, behind_c) = (layer("second_coverage.Y"), layer("behind_coverage.Y"));
+    for name in ["second.G", "second_depth.Z", "second_nested.Y", "behind.G"] {
+        assert!(layer(name).iter().all(|v| v.is_finite()), "{name}");
+    }
+    let g = mb.channel("G").unwrap();
+    let alone: Vec<usize> =
+        (0..g.len()).filter(|&i| second_c[i] == 0.0 && behind_c[i] == 0.0 && front_c[i] > 0.0).collect();
+    assert!(!alone.is_empty() && alone.len() < g.len(), "{} of {} texels hold their front alone", alone.len(), g.len());
+    for &i in &alone {
+        assert!((g[i] - front_g[i]).abs() < 1e-6 && (cover[i] - front_c[i]).abs() < 1e-6, "texel {i}");
+    }
     // Beside it, the same receiver's view by ray casting: what the gathered buffer
     // should hold, close to it texel by texel in the sum.
     let truth = image_io::read_exr(&d.path().join("out/small.mb-20-16.truth.exr")).unwrap();

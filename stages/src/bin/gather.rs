@@ -85,9 +85,11 @@ struct Args {
     /// Direct light only (no tree needed).
     #[arg(long)]
     no_indirect: bool,
-    /// Also write the microbuffer of pixel X,Y's receiver as SHOT.mb-X-Y.exr/.png, and
-    /// beside it what that receiver sees by ray casting (SHOT.mb-X-Y.truth.exr/.png, with
-    /// the difference as diff.RGB), and print both irradiances.
+    /// Also write the microbuffer of pixel X,Y's receiver as SHOT.mb-X-Y.exr/.png (with
+    /// each texel's layers before compositing: front, second and behind energies and
+    /// coverages, second_depth, second_nested), and beside it what that receiver sees by
+    /// ray casting (SHOT.mb-X-Y.truth.exr/.png, with the difference as diff.RGB), and
+    /// print both irradiances.
     #[arg(long, value_name = "X,Y")]
     microbuffer: Option<String>,
     /// Instead of rendering, check gathering against ray casting at the centres of N×N
@@ -517,19 +519,32 @@ fn write_microbuffer(
     let texel = |i: usize| (res - 1 - i / res) * res + i % res;
     let rad: Vec<glam::Vec3> = (0..res * res).map(|i| mb.texel_energy(texel(i))).collect();
     let cover: Vec<f32> = (0..res * res).map(|i| mb.texel_cover(texel(i))).collect();
+    // Each layer as kept before compositing (energies Σ coverage·radiance), to see why a
+    // texel holds what it does: a leak is light in `behind` or `second` that the layers
+    // in front leave open.
+    let field = |f: &dyn Fn(&pbgi::microbuffer::Texel) -> f32| -> Vec<f32> {
+        (0..res * res).map(|i| f(&mb.texels[texel(i)])).collect()
+    };
+    let energy = |f: &dyn Fn(&pbgi::microbuffer::Texel) -> glam::Vec3| -> Vec<glam::Vec3> {
+        (0..res * res).map(|i| f(&mb.texels[texel(i)])).collect()
+    };
+    let finite = |d: f32| if d.is_finite() { d } else { 0.0 };
+    let nested: Vec<f32> = (0..res * res).map(|i| f32::from(u8::from(mb.second_is_nested(texel(i))))).collect();
     let img = ChannelImage {
         width: res,
         height: res,
         channels: [
             rgb_channels("", &rad),
             vec![("coverage.Y".into(), cover)],
-            vec![(
-                "depth.Z".into(),
-                flip(&mb.texels.iter().map(|x| x.depth).collect::<Vec<_>>())
-                    .iter()
-                    .map(|d| if d.is_finite() { *d } else { 0.0 })
-                    .collect(),
-            )],
+            vec![("depth.Z".into(), flip(&mb.texels.iter().map(|x| finite(x.depth)).collect::<Vec<_>>()))],
+            rgb_channels("front", &energy(&|x| x.radiance)),
+            vec![("front_coverage.Y".into(), field(&|x| x.coverage))],
+            rgb_channels("second", &energy(&|x| x.radiance2)),
+            vec![("second_coverage.Y".into(), field(&|x| x.coverage2))],
+            vec![("second_depth.Z".into(), field(&|x| finite(x.depth2)))],
+            vec![("second_nested.Y".into(), nested)],
+            rgb_channels("behind", &energy(&|x| x.behind)),
+            vec![("behind_coverage.Y".into(), field(&|x| x.behind_cover))],
         ]
         .concat(),
     };
