@@ -295,6 +295,12 @@ impl SphereBuffer {
         SphereBuffer { halves: [Microbuffer::new(res), Microbuffer::new(res)] }
     }
 
+    /// Bytes of the two halves' per-texel columns at resolution `res`: each texel's
+    /// layers and its two surfaces.
+    pub fn bytes(res: usize) -> usize {
+        2 * res * res * (std::mem::size_of::<Texel>() + 2 * std::mem::size_of::<SplatSurface>())
+    }
+
     /// Empties both halves around `centre`, split by the plane normal to unit `axis`.
     /// With the axis of the receivers' normals (a flat cluster's own normal) each
     /// receiver's hemisphere is the first half texel for texel, so importing it copies
@@ -361,6 +367,14 @@ fn is_far_side(s: &SplatSurface, l: Rgb) -> bool {
     s.normal.dot(s.point) > 0.0 && l == Rgb::ZERO
 }
 
+/// Signed distances from surface `f`'s plane of the receiver (at the origin of the
+/// splat points) and of `point`, along `f`'s normal: the two share a side where their
+/// product is positive.
+#[inline]
+fn plane_sides(f: &SplatSurface, point: Vec3) -> (f32, f32) {
+    (-f.normal.dot(f.point), f.normal.dot(point - f.point))
+}
+
 /// Whether surface `s` lies on the receiver's side of surface `f`'s plane (the receiver
 /// at the origin of the splat points, clearly off that plane): the point of `s` (its
 /// first splat's centre) by more than both tolerances, so that `s` is not behind `f`
@@ -369,8 +383,7 @@ fn is_far_side(s: &SplatSurface, l: Rgb) -> bool {
 /// goes towards hiding more, not leaking.
 #[inline]
 fn in_front_of(s: &SplatSurface, f: &SplatSurface) -> bool {
-    let receiver_side = -f.normal.dot(f.point);
-    let side = f.normal.dot(s.point - f.point);
+    let (receiver_side, side) = plane_sides(f, s.point);
     receiver_side * side > 0.0 && receiver_side.abs() > f.tolerance && side.abs() > f.tolerance + s.tolerance
 }
 
@@ -600,8 +613,7 @@ impl Microbuffer {
         if 2.0 * f.point.length_squared() < size_in_texels * size_in_texels {
             return false;
         }
-        let receiver_side = -f.normal.dot(f.point);
-        let splat_side = f.normal.dot(s.point - f.point);
+        let (receiver_side, splat_side) = plane_sides(f, s.point);
         receiver_side * splat_side < 0.0
             && receiver_side.abs() > f.tolerance
             && splat_side.abs() > f.tolerance + s.tolerance

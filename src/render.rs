@@ -641,8 +641,8 @@ fn neighbour_mean(
 }
 
 /// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
-/// take 240·R² bytes (61 kB at R 16), so a tile keeps up to 68 cuts at R 16 (it makes
-/// about 9), 4 at R 64, and always at least one.
+/// take [`SphereBuffer::bytes`], 256·R² (64 kB at R 16), so a tile keeps up to 64 cuts
+/// at R 16 (it makes about 9), 4 at R 64, and always at least one.
 const KEPT_CUT_BYTES: usize = 4 << 20;
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
@@ -660,7 +660,7 @@ fn gather_subset(scene: &SceneRefs<'_>, tree: &GatherTree<'_>, params: &RenderPa
         return;
     };
     let res = params.gather.resolution;
-    let most_kept = if keep_cuts { (KEPT_CUT_BYTES / (240 * res * res)).max(1) } else { 0 };
+    let most_kept = if keep_cuts { (KEPT_CUT_BYTES / SphereBuffer::bytes(res)).max(1) } else { 0 };
     w.unjoined.clear();
     for &i in &w.to_gather {
         let p = &w.receivers[i as usize];

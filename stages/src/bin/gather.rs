@@ -495,6 +495,12 @@ fn layers(f: &Frame) -> ChannelImage {
     ChannelImage { width: f.width as usize, height: f.height as usize, channels }
 }
 
+/// `at(t)` for each texel t of an R×R microbuffer, in image order: rows from the top
+/// (v flipped), so that the image's up is +v of the map.
+fn rows<T>(res: usize, at: impl Fn(usize) -> T) -> Vec<T> {
+    (0..res * res).map(|i| at((res - 1 - i / res) * res + i % res)).collect()
+}
+
 #[allow(clippy::too_many_arguments)]
 fn write_microbuffer(
     refs: &SceneRefs<'_>,
@@ -513,38 +519,29 @@ fn write_microbuffer(
         bail!("--microbuffer {x},{y}: that pixel of shot {shot} sees no surface (or there is no tree)");
     };
     let res = mb.res;
-    // Rows from the top: flip v so that the image's up is +v of the map.
-    let flip = |v: &[f32]| -> Vec<f32> { (0..res * res).map(|i| v[(res - 1 - i / res) * res + i % res]).collect() };
     // What the receiver sees per texel: the nearest surface and what shows through it.
-    let texel = |i: usize| (res - 1 - i / res) * res + i % res;
-    let rad: Vec<glam::Vec3> = (0..res * res).map(|i| mb.texel_energy(texel(i))).collect();
-    let cover: Vec<f32> = (0..res * res).map(|i| mb.texel_cover(texel(i))).collect();
+    let rad = rows(res, |t| mb.texel_energy(t));
+    let cover = rows(res, |t| mb.texel_cover(t));
     // Each layer as kept before compositing (energies Σ coverage·radiance), to see why a
     // texel holds what it does: a leak is light in `behind` or `second` that the layers
     // in front leave open.
-    let field = |f: &dyn Fn(&pbgi::microbuffer::Texel) -> f32| -> Vec<f32> {
-        (0..res * res).map(|i| f(&mb.texels[texel(i)])).collect()
-    };
-    let energy = |f: &dyn Fn(&pbgi::microbuffer::Texel) -> glam::Vec3| -> Vec<glam::Vec3> {
-        (0..res * res).map(|i| f(&mb.texels[texel(i)])).collect()
-    };
+    let layers = |t: usize| &mb.texels[t];
     let finite = |d: f32| if d.is_finite() { d } else { 0.0 };
-    let nested: Vec<f32> = (0..res * res).map(|i| f32::from(u8::from(mb.second_is_nested(texel(i))))).collect();
     let img = ChannelImage {
         width: res,
         height: res,
         channels: [
             rgb_channels("", &rad),
             vec![("coverage.Y".into(), cover)],
-            vec![("depth.Z".into(), flip(&mb.texels.iter().map(|x| finite(x.depth)).collect::<Vec<_>>()))],
-            rgb_channels("front", &energy(&|x| x.radiance)),
-            vec![("front_coverage.Y".into(), field(&|x| x.coverage))],
-            rgb_channels("second", &energy(&|x| x.radiance2)),
-            vec![("second_coverage.Y".into(), field(&|x| x.coverage2))],
-            vec![("second_depth.Z".into(), field(&|x| finite(x.depth2)))],
-            vec![("second_nested.Y".into(), nested)],
-            rgb_channels("behind", &energy(&|x| x.behind)),
-            vec![("behind_coverage.Y".into(), field(&|x| x.behind_cover))],
+            vec![("depth.Z".into(), rows(res, |t| finite(layers(t).depth)))],
+            rgb_channels("front", &rows(res, |t| layers(t).radiance)),
+            vec![("front_coverage.Y".into(), rows(res, |t| layers(t).coverage))],
+            rgb_channels("second", &rows(res, |t| layers(t).radiance2)),
+            vec![("second_coverage.Y".into(), rows(res, |t| layers(t).coverage2))],
+            vec![("second_depth.Z".into(), rows(res, |t| finite(layers(t).depth2)))],
+            vec![("second_nested.Y".into(), rows(res, |t| f32::from(u8::from(mb.second_is_nested(t)))))],
+            rgb_channels("behind", &rows(res, |t| layers(t).behind)),
+            vec![("behind_coverage.Y".into(), rows(res, |t| layers(t).behind_cover))],
         ]
         .concat(),
     };
@@ -552,7 +549,7 @@ fn write_microbuffer(
     image_io::write_exr(&out.join(format!("{stem}.exr")), &img)?;
     image_io::write_png(&out.join(format!("{stem}.png")), res, res, &rad, 1.0)?;
     // The same receiver's view by ray casting, and the difference, texel by texel.
-    let seen: Vec<glam::Vec3> = (0..res * res).map(|i| truth[texel(i)]).collect();
+    let seen = rows(res, |t| truth[t]);
     let diff: Vec<glam::Vec3> = rad.iter().zip(&seen).map(|(a, b)| *a - *b).collect();
     let truth_img = ChannelImage {
         width: res,
