@@ -172,8 +172,9 @@ fn gather_run(
 }
 
 /// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128² (or the side
-/// `PBGI_FLICKER_SIZE` names), per-receiver and factorized, against path-traced frames
-/// of the same path length.
+/// `PBGI_FLICKER_SIZE` names), per-receiver, factorized and by default (factorized and
+/// interpolated), against path-traced frames of the same path length, at 1 spp and then
+/// at 4 and 16.
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
@@ -240,7 +241,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             })
             .collect();
         println!(
-            "flicker of the indirect layer, Cornell box {size}², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4} (reference noise floor {:.4})   goal: factorized no worse",
+            "flicker of the indirect layer, Cornell box {size}², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4} (two 512-spp references against each other {:.4})   goal: factorized no worse",
             pbgi::metrics::flicker(&f_alone, &reference),
             pbgi::metrics::flicker(&f_shared, &reference),
             pbgi::metrics::flicker(&f_default, &reference),
@@ -254,8 +255,26 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             pbgi::metrics::flicker(&f_shared, &f_alone),
             pbgi::metrics::flicker(&f_default, &f_alone)
         );
-        println!("    factorized at other parallax tolerances: {}", by_parallax.join(", "));
-        println!("    factorized and interpolated at other interpolation tolerances: {}", by_tolerance.join(", "));
+        println!("    factorized at other parallax tolerances (1 spp): {}", by_parallax.join(", "));
+        println!(
+            "    factorized and interpolated at other interpolation tolerances (1 spp): {}",
+            by_tolerance.join(", ")
+        );
+        // The same comparison at more samples per pixel: a pixel's later samples mostly
+        // reuse its first receiver, so they cost little; they antialias edges and
+        // silhouettes, where samples gather their own receivers.
+        for spp in [4, 16] {
+            let at = |params: &pbgi::render::RenderParams| {
+                let (f, t) = time(|| frames(&pbgi::render::RenderParams { spp, ..*params }));
+                format!("{:.4} ({t:.1} s)", pbgi::metrics::flicker(&f, &reference))
+            };
+            println!(
+                "    at {spp} spp (time for the 10 frames): per-receiver {}, factorized {}, default {}",
+                at(&alone),
+                at(&shared),
+                at(&default)
+            );
+        }
     })
 }
 
