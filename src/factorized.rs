@@ -15,8 +15,8 @@
 //! not at the median receiver in the world, keeps a pixel in the same cluster, with the
 //! same neighbours, while the camera moves: the error of sharing then moves with the
 //! image instead of changing from frame to frame (flicker of a 10-frame pan, Cornell box
-//! 128²: 0.0440 with world medians and normal-cone splits, 0.0421 now; per receiver
-//! 0.0386).
+//! 128²: 0.0440 with world medians and normal-cone splits, 0.0421 with image splits;
+//! per receiver 0.0386; in `make bench` of 2026-12-21, 0.0422 and 0.0387).
 //!
 //! **Cluster cut.** The tree is walked once per cluster from its centre c, against its
 //! bounding sphere (radius ρ) and normal cone ([`cluster_cut`]). A node of centre p and

@@ -81,11 +81,12 @@ impl Default for RenderParams {
 
 /// The default tolerance of interpolated gathering. On the Cornell box (512², 4 spp) it
 /// gathers 0.38 receivers per pixel against 0.47 at 0.05, 1.18× faster at the same mean
-/// relative error (1.88 % against 1.89 %), with less flicker on a camera pan (0.0405
-/// against 0.0418) and the same light at the box–floor contacts; on Sponza's atrium
-/// (640×360) 1.06× faster at the same error. The error stays put up to 0.3: where
-/// neighbours differ by a fifth, their mean is still the linear interpolation of a
-/// smooth change, and contacts and edges fail the same-surface test first. (Measured
+/// relative error (1.88 % against 1.89 %), with less flicker on a camera pan (128²,
+/// 1 spp: 0.0405 against 0.0418 at a spacing of 2; 0.0418 against 0.0426 at the spacing
+/// of 4, `make bench` of 2026-12-21) and the same light at the box–floor contacts; on
+/// Sponza's atrium (640×360) 1.06× faster at the same error. The error stays put up to
+/// 0.3: where neighbours differ by a fifth, their mean is still the linear interpolation
+/// of a smooth change, and contacts and edges fail the same-surface test first. (Measured
 /// with a spacing of 2; at 4, 0.05 is no exacter than 0.2 either.)
 pub const DEFAULT_INTERPOLATION_TOLERANCE: f32 = 0.2;
 
