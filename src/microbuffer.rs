@@ -659,9 +659,9 @@ impl Microbuffer {
             // A nearer surface: the old nearest becomes the second, and the old second,
             // with what it left open, joins the rest behind (or, beside both, stays in
             // the second layer).
-            let (old_front, new_front) = (self.front[t], *surface);
+            let old_front = self.front[t];
             let old_far_side = is_far_side(&old_front, self.texels[t].radiance);
-            let (ks, kc, ko) = self.take_second(t, &new_front, &old_front, old_far_side);
+            let (ks, kc, ko) = self.take_second(t, surface, &old_front, old_far_side);
             let x = &mut self.texels[t];
             x.depth2 = x.depth;
             x.radiance2 = x.radiance + ks;
@@ -677,10 +677,7 @@ impl Microbuffer {
         if self.texels[t].occlusion2 == 0.0 {
             self.set_second(t, a, o, l, z, surface);
         } else if same_surface(&self.front2[t], surface) {
-            self.texels[t].radiance2 += a * l;
-            self.texels[t].coverage2 += a;
-            self.texels[t].occlusion2 += o;
-            self.texels[t].depth2 = self.texels[t].depth2.min(z);
+            self.join_second(t, a, o, l, z);
         } else if z < self.texels[t].depth2 {
             let front = self.front[t];
             let (ks, kc, ko) = self.take_second(t, &front, surface, is_far_side(surface, l));
@@ -695,13 +692,22 @@ impl Microbuffer {
             // side with a far side, and a near one with a near one: the layer's first
             // surface says which it is, nested in the front's outline or not, and
             // whether it goes or joins the rest when a nearer one displaces it.
-            self.texels[t].radiance2 += a * l;
-            self.texels[t].coverage2 += a;
-            self.texels[t].occlusion2 += o;
+            self.join_second(t, a, o, l, z);
         } else {
             // Beyond both: seen through what they leave open, in the end.
             self.add_behind(t, a, l, surface);
         }
+    }
+
+    /// Adds a splat at distance `z` to texel `t`'s second layer, with its exact and
+    /// enlarged coverages `a` and `o`.
+    #[inline]
+    fn join_second(&mut self, t: usize, a: f32, o: f32, l: Rgb, z: f32) {
+        let x = &mut self.texels[t];
+        x.radiance2 += a * l;
+        x.coverage2 += a;
+        x.occlusion2 += o;
+        x.depth2 = x.depth2.min(z);
     }
 
     /// Adds a splat to texel `t`'s rest, behind both layers, with its exact coverage `a`
