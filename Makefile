@@ -38,7 +38,7 @@ $(OUT)/scene.pbgi $(OUT)/surfels.pbgi &: $(SCENE_FILE) $(BIN)/surfelize
 $(OUT)/direct.pbgi: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(BIN)/bake-direct
 	$(BIN)/bake-direct $(OUT)
 
-$(OUT)/tree.pbgi: $(OUT)/surfels.pbgi $(OUT)/direct.pbgi $(BIN)/build-tree
+$(OUT)/tree.pbgi: $(OUT)/scene.pbgi $(OUT)/surfels.pbgi $(OUT)/direct.pbgi $(BIN)/build-tree
 	$(BIN)/build-tree $(OUT)
 
 bake: $(OUT)/tree.pbgi

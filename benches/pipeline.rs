@@ -94,10 +94,13 @@ fn bake_for_gather(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster
     let bake = pbgi::bake::BakeParams { counts: pbgi::direct_light::SampleCounts { light: 8, sky: 8 }, seed: 1 };
     let (direct, _) =
         pbgi::bake::bake_direct(caster, &lights, surfels.view(), &scene.materials, &bake, &PhaseTimer::new());
+    let pieces = pbgi::components::triangle_components(&scene.mesh.positions);
+    let surfel_pieces = pbgi::components::surfel_pieces(&pieces, &surfels.triangle).expect("surfels on the scene");
     let tree = pbgi::octree::build(
         surfels.view(),
         &direct.radiance,
         direct.emission.as_deref(),
+        Some(&surfel_pieces),
         &pbgi::octree::TreeParams::default(),
         &PhaseTimer::new(),
     );
@@ -442,8 +445,11 @@ fn main() {
         );
         println!("    phases of the last run: {phases}");
 
-        // The tree over this cloud (radiance = reflectance stands in for a bake).
+        // The tree over this cloud (radiance = reflectance stands in for a bake), parted
+        // by the mesh's pieces as the stage does.
         let cloud = last.as_ref().expect("a cloud").0.view();
+        let (pieces, pieces_s) = time(|| pbgi::components::triangle_components(&loaded.scene.mesh.positions));
+        let surfel_pieces = pbgi::components::surfel_pieces(&pieces, cloud.triangle).expect("surfels on the scene");
         let tree_runs = if count > 2_000_000 { 1 } else { 3 };
         let mut tree_times = Vec::new();
         let mut tree = None;
@@ -451,7 +457,14 @@ fn main() {
         for _ in 0..tree_runs {
             let timer = PhaseTimer::new();
             let (t, s) = time(|| {
-                pbgi::octree::build(cloud, cloud.reflectance, None, &pbgi::octree::TreeParams::default(), &timer)
+                pbgi::octree::build(
+                    cloud,
+                    cloud.reflectance,
+                    None,
+                    Some(&surfel_pieces),
+                    &pbgi::octree::TreeParams::default(),
+                    &timer,
+                )
             });
             tree_times.push(s);
             tree_phases = timer.report();
@@ -493,7 +506,13 @@ fn main() {
             v.node_count(),
             bytes as f64 / count as f64
         );
-        println!("    phases of the last run: {tree_phases}");
+        println!(
+            "    phases of the last run: {tree_phases}; {} nodes part out whole pieces of the mesh's {} (found in {:.3} s), {} a piece by facing",
+            tree.parted.by_piece,
+            pieces.iter().max().map_or(0, |&p| p + 1),
+            pieces_s,
+            tree.parted.by_facing
+        );
     }
 
     // PBGI_BENCH_ONLY=cloud stops after the surfelize and build-tree figures.

@@ -569,7 +569,7 @@ mod tests {
     fn shared_far_field_matches_per_receiver_gather() {
         // Receivers in the middle of a room lit unevenly (radiance varies over the walls).
         let (s, l) = room(0.04, |p| Rgb::new(1.0 + p.x, 1.0 + 0.5 * p.y, 1.0 - 0.3 * p.z));
-        let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
         let receivers = receivers_near(Vec3::new(0.1, -0.2, 0.0), Vec3::new(0.2, 0.1, 1.0).normalize(), 0.02, 24);
@@ -608,7 +608,7 @@ mod tests {
                 l.push(Rgb::splat(0.5));
             }
         }
-        let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
         let tilt = |k: usize, most: f32| {
@@ -691,7 +691,7 @@ mod tests {
         // nearer ones must get more of it, as they do alone, though they share one far
         // field seen from the cluster's centre.
         let (s, l) = room(0.04, |p| if p.z > 0.99 { Rgb::ONE } else { Rgb::ZERO });
-        let tree = octree::build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
         let receivers: Vec<ReceiverPoint> = (0..7)

@@ -488,7 +488,7 @@ mod tests {
         n: Vec3,
         params: &GatherParams,
     ) -> (Integral, GatherStats) {
-        let tree = octree::build(cloud.0.view(), &cloud.1, None, &TreeParams::default(), &Silent);
+        let tree = octree::build(cloud.0.view(), &cloud.1, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let layout = Layout::new(params.resolution);
         let mut mb = Microbuffer::new(params.resolution);
@@ -633,7 +633,7 @@ mod tests {
                     .sum()
             })
             .collect();
-        let tree = octree::build(cloud.0.view(), &cloud.1, None, &TreeParams::default(), &Silent);
+        let tree = octree::build(cloud.0.view(), &cloud.1, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gather_tree = GatherTree::new(&view);
         let error = |sigma: f32, res: usize| {
@@ -666,7 +666,7 @@ mod tests {
         let mut cloud = (SurfelColumns::default(), Vec::new());
         plane_cloud(Vec3::ZERO, Vec3::X, Vec3::Y, 1.0, 0.02, false, Rgb::ONE, &mut cloud);
         plane_cloud(Vec3::Z, Vec3::Y, Vec3::Z, 0.5, 0.03, true, Rgb::ONE, &mut cloud);
-        let tree = octree::build(cloud.0.view(), &cloud.1, None, &TreeParams::default(), &Silent);
+        let tree = octree::build(cloud.0.view(), &cloud.1, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let (order, first_child) = sibling_blocks(&view);
         let mut seen = vec![false; view.node_count()];

@@ -77,6 +77,8 @@
 //! path-traced reference): beauty 1.72 % mean relative error per receiver, 1.83 % by
 //! default (factorized and interpolated), whose indirect layer is 3 % too dark on
 //! average (mean ratio 0.968), most of it where several surfaces share texels at R 16.
+//! Over the tree parted by piece of the mesh and by facing ([`crate::parting`],
+//! 2026-12-21): 1.46 % and 1.60 %, the indirect layer's mean ratio 0.988.
 
 use crate::Rgb;
 use crate::sampling::{orthonormal_basis, square_to_disk};

@@ -5,12 +5,26 @@
 //!   gaps between aggregated disks of neighbouring cells). Surfels are sorted by the
 //!   63-bit Morton code of their position in that cube; a node is a run of equal code
 //!   prefixes, split into its non-empty octants. Chains of single-child nodes are
-//!   collapsed, and consecutive octants (in Morton order) whose surfels fit one leaf
-//!   together are one leaf, so leaves are full rather than scattered over cells with
+//!   collapsed, and consecutive octants (in Morton order; or groups of a parted node,
+//!   below) whose surfels fit one leaf together are one leaf, so leaves are full rather than scattered over cells with
 //!   one or two surfels each (which nearly halves the node count, and with it the
 //!   bytes per surfel of tree.pbgi). A run longer than `leaf_size` at the depth limit (coincident or
 //!   duplicate surfels) is split by index into up to eight equal parts, so the depth is
 //!   bounded whatever the input.
+//! - **Parting** ([`crate::parting`]). Before splitting into octants, a node may part
+//!   its surfels into groups, each a subtree of its own: the pieces of the mesh it holds
+//!   whole (a box standing on the floor, a wall's sheet; the rest of the node is one
+//!   group more), or, in a whole piece that is convex, its facings (each face of a box).
+//!   No cluster larger than a leaf then holds a piece together with what lies behind it
+//!   (groups small enough to share a leaf still do). Measured against
+//!   the octree alone (`build-tree --no-parting`), 2026-12-21: the Cornell box front
+//!   (512², 4 spp, against a 4096-spp path-traced reference) 1.72 → 1.46 % per receiver
+//!   and 1.84 → 1.60 % by default; the thin-wall rooms of `tests/extreme.rs` at 240²
+//!   (dark room over lit, per receiver / default) 2.33e-3 / 2.49e-3 → 1.06e-3 / 1.26e-3
+//!   with the sheets facing each other, but 1.63e-3 / 1.98e-3 → 1.85e-3 / 2.17e-3 facing
+//!   out (the wall's two sheets alone leave gaps in their coverage that the light behind
+//!   shows through); Sponza's atrium (640×360, 4 spp, against 256 spp) 11.72 → 11.74 %,
+//!   at 2 % more instructions.
 //! - **Layout.** Nodes are stored depth first; `size[i]` is the number of nodes in the
 //!   subtree of `i` (itself included), so its first child is `i + 1`, its next sibling
 //!   `i + size[i]`, and a traversal is a forward scan that skips refused subtrees. A
@@ -43,11 +57,14 @@ pub struct TreeParams {
     pub leaf_size: u32,
     /// Octree levels before runs are split by index, at most [`MORTON_LEVELS`].
     pub max_depth: u32,
+    /// Nodes part by piece of the mesh and by facing before splitting in space
+    /// ([`crate::parting`]); off, one octree over everything (for comparisons).
+    pub parting: bool,
 }
 
 impl Default for TreeParams {
     fn default() -> Self {
-        TreeParams { leaf_size: 8, max_depth: MORTON_LEVELS }
+        TreeParams { leaf_size: 8, max_depth: MORTON_LEVELS, parting: true }
     }
 }
 
@@ -90,6 +107,8 @@ pub struct Tree {
     /// Root cube: minimum corner and edge length.
     pub root_min: Vec3,
     pub root_size: f32,
+    /// Nodes parted by piece and by facing ([`crate::parting`]).
+    pub parted: crate::parting::Parted,
 }
 
 /// A borrowed tree, as read from an archive; what gather traverses.
@@ -546,15 +565,22 @@ fn mean_normal(sum: Vec3) -> Vec3 {
 }
 
 /// Builds the tree over `surfels` with their outgoing `radiance` and, for emitters,
-/// `emission`.
+/// `emission`; `piece` is each surfel's piece of the mesh, numbered densely from 0 as
+/// [`crate::components::triangle_components`] does (None: all one piece), by which
+/// nodes part ([`crate::parting`]).
+///
+/// # Panics
+/// If `piece` is not one per surfel: a caller's mistake, not something in the data.
 pub fn build(
     surfels: Surfels<'_>,
     radiance: &[Rgb],
     emission: Option<&[Rgb]>,
+    piece: Option<&[u32]>,
     params: &TreeParams,
     progress: &dyn Progress,
 ) -> Tree {
     let n = surfels.len();
+    assert!(piece.is_none_or(|p| p.len() == n), "one piece per surfel");
     progress.phase("morton", n as u64);
     let bounds = crate::bounds::Aabb::from_points(surfels.position);
     let size = bounds.extent().max_element().max(f32::MIN_POSITIVE);
@@ -574,6 +600,21 @@ pub fn build(
     // (key, index) pairs are unique, so an unstable sort gives the stable order; for
     // 63-bit keys rayon's pdqsort beats six radix passes (see crate::radix_sort).
     order.par_sort_unstable();
+    progress.advance(n as u64);
+    progress.phase("part", n as u64);
+    let parted = if params.parting {
+        crate::parting::part_nodes(
+            &mut order,
+            surfels.position,
+            surfels.normal,
+            surfels.radius,
+            piece,
+            params.leaf_size as usize,
+            params.max_depth,
+        )
+    } else {
+        crate::parting::Parted::default()
+    };
     progress.advance(n as u64);
     progress.phase("reorder", n as u64);
 
@@ -606,7 +647,7 @@ pub fn build(
         nodes.emit_node = emit_node;
         nodes.sh_emit = sh_emit;
     }
-    Tree { nodes, surfels: ts, root_min: min, root_size: size }
+    Tree { nodes, surfels: ts, root_min: min, root_size: size, parted }
 }
 
 /// Emitted-power coefficients of the nodes holding emitters (ascending), bottom up:
@@ -805,9 +846,60 @@ mod tests {
     }
 
     #[test]
+    fn a_box_on_a_floor_is_a_subtree_of_its_own_with_one_per_face() {
+        // A floor of 2 × 2 and, standing on it, a closed box's five visible faces.
+        let (s, l) = cloud(30_000, 4, |rng| {
+            let (u, v) = (rng.next_f32(), rng.next_f32());
+            match (rng.next_f32() * 6.0) as u32 {
+                0 | 1 => (Vec3::new(2.0 * u - 1.0, 0.0, 2.0 * v - 1.0), Vec3::Y),
+                2 => (Vec3::new(0.4 * u - 0.2, 0.4, 0.4 * v - 0.2), Vec3::Y),
+                3 => (Vec3::new(0.2, 0.4 * u, 0.4 * v - 0.2), Vec3::X),
+                4 => (Vec3::new(-0.2, 0.4 * u, 0.4 * v - 0.2), -Vec3::X),
+                _ => (Vec3::new(0.4 * u - 0.2, 0.4 * v, if rng.next_f32() < 0.5 { 0.2 } else { -0.2 }), Vec3::Z),
+            }
+        });
+        // The face at z = -0.2 faces -z.
+        let mut s = s;
+        for k in 0..s.position.len() {
+            if s.position[k].z == -0.2 && s.normal[k] == Vec3::Z {
+                s.normal[k] = -Vec3::Z;
+            }
+        }
+        let piece: Vec<u32> =
+            s.normal.iter().zip(&s.position).map(|(n, p)| u32::from(*n != Vec3::Y || p.y > 0.0)).collect();
+        let t = build(s.view(), &l, None, Some(&piece), &TreeParams::default(), &Silent);
+        let v = t.view();
+        validate(&v).unwrap();
+        assert_eq!(t.parted, crate::parting::Parted { by_piece: 1, by_facing: 1 });
+        // Every node below the root holds one piece, and every node inside the box one face.
+        let face = |i: usize| (crate::parting::facing(v.normal[i]), piece[v.original[i] as usize]);
+        for n in 1..v.node_count() {
+            let [first, count] = v.range[n];
+            let pieces: std::collections::BTreeSet<u32> =
+                (first..first + count).map(|i| piece[v.original[i as usize] as usize]).collect();
+            assert_eq!(pieces.len(), 1, "node {n} mixes pieces");
+            if pieces.contains(&1) && count < 30_000 / 6 {
+                let faces: std::collections::BTreeSet<_> = (first..first + count).map(|i| face(i as usize)).collect();
+                assert_eq!(faces.len(), 1, "node {n} inside the box mixes faces");
+            }
+        }
+        // Off, the tree is the octree alone, which mixes the two.
+        let off =
+            build(s.view(), &l, None, Some(&piece), &TreeParams { parting: false, ..Default::default() }, &Silent);
+        assert_eq!(off.parted, crate::parting::Parted::default());
+        let ov = off.view();
+        let mixed = (1..ov.node_count()).any(|n| {
+            let [first, count] = ov.range[n];
+            let p = |i: u32| piece[ov.original[i as usize] as usize];
+            (first..first + count).any(|i| p(i) != p(first))
+        });
+        assert!(mixed, "the octree alone has clusters of box and floor");
+    }
+
+    #[test]
     fn a_random_cloud_builds_a_valid_tree_with_small_leaves() {
         let (s, l) = cloud(20_000, 1, random_sphere);
-        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let v = t.view();
         validate(&v).unwrap();
         assert!((0..v.node_count()).filter(|&i| v.is_leaf(i)).all(|i| v.range[i][1] <= 8));
@@ -817,7 +909,7 @@ mod tests {
     #[test]
     fn node_coefficients_are_the_sum_of_their_surfels_in_every_direction() {
         let (s, l) = cloud(3000, 2, random_sphere);
-        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let v = t.view();
         for node in [0usize, 1, v.node_count() / 2, v.node_count() - 1] {
             let [first, count] = v.range[node];
@@ -845,20 +937,20 @@ mod tests {
     fn tiny_clouds_and_degenerate_ones() {
         for n in [0usize, 1, 2] {
             let (s, l) = cloud(n, 3, random_sphere);
-            let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+            let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
             validate(&t.view()).unwrap();
             assert_eq!(t.view().node_count(), usize::from(n > 0));
         }
         // Every surfel at one point: split by index at the depth limit, leaves of 8.
         let (s, l) = cloud(1000, 4, |_| (Vec3::new(1.0, 2.0, 3.0), Vec3::Y));
-        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let v = t.view();
         validate(&v).unwrap();
         assert!((0..v.node_count()).filter(|&i| v.is_leaf(i)).all(|i| v.range[i][1] <= 8));
         assert!(v.depths().iter().max().copied().unwrap_or(0) <= 5);
         // All coplanar.
         let (s, l) = cloud(5000, 5, |r| (Vec3::new(r.next_f32(), 0.0, r.next_f32()), Vec3::Y));
-        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         validate(&t.view()).unwrap();
         assert!(t.view().cone_cos.iter().all(|&c| c > 0.9999), "coplanar cones are tight");
         assert!((0..t.view().node_count()).all(|i| (t.view().axis(i) - Vec3::Y).length() < 1e-5));
@@ -872,7 +964,7 @@ mod tests {
                 *p = *p * scale + Vec3::splat(offset);
                 *r *= scale;
             }
-            let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+            let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
             validate(&t.view()).unwrap_or_else(|e| panic!("scale {scale} offset {offset}: {e}"));
             assert!((0..t.view().node_count()).filter(|&i| t.view().is_leaf(i)).all(|i| t.view().range[i][1] <= 8));
         }
@@ -881,9 +973,9 @@ mod tests {
     #[test]
     fn same_tree_on_one_thread() {
         let (s, l) = cloud(200_000, 7, random_sphere);
-        let a = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let a = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let b = pool.install(|| build(s.view(), &l, None, &TreeParams::default(), &Silent));
+        let b = pool.install(|| build(s.view(), &l, None, None, &TreeParams::default(), &Silent));
         assert!(a == b);
     }
 
@@ -892,7 +984,7 @@ mod tests {
         let (s, l) = cloud(500, 8, random_sphere);
         let mut e = vec![Rgb::ZERO; 500];
         e[17] = Rgb::splat(10.0);
-        let t = build(s.view(), &l, Some(&e), &TreeParams::default(), &Silent);
+        let t = build(s.view(), &l, Some(&e), None, &TreeParams::default(), &Silent);
         let v = t.view();
         validate(&v).unwrap();
         assert!(v.emit_node.contains(&0) && !v.emit_node.is_empty());
@@ -906,7 +998,7 @@ mod tests {
     #[test]
     fn corrupt_trees_fail_validation() {
         let (s, l) = cloud(2000, 9, random_sphere);
-        let t = build(s.view(), &l, None, &TreeParams::default(), &Silent);
+        let t = build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let mut bad = t.clone();
         bad.nodes.radius[0] *= 0.5;
         assert!(validate(&bad.view()).is_err());

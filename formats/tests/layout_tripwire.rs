@@ -172,11 +172,14 @@ fn canonical_bytes(kind: ArchiveKind) -> Vec<u8> {
             let radiance: Vec<Rgb> = (0..40).map(|i| Rgb::splat(i as f32 * 0.01)).collect();
             let mut emission = vec![Rgb::ZERO; 40];
             emission[3] = Rgb::splat(2.0);
+            // The octree alone (no parting): this freezes the archive's bytes, not the
+            // builder's choices.
             let tree = pbgi::octree::build(
                 cols.view(),
                 &radiance,
                 Some(&emission),
-                &Default::default(),
+                None,
+                &pbgi::octree::TreeParams { parting: false, ..Default::default() },
                 &pbgi::progress::Silent,
             );
             let info = TreeInfo {
