@@ -6,11 +6,11 @@
 //!   63-bit Morton code of their position in that cube; a node is a run of equal code
 //!   prefixes, split into its non-empty octants. Chains of single-child nodes are
 //!   collapsed, and consecutive octants (in Morton order; or groups of a parted node,
-//!   below) whose surfels fit one leaf together are one leaf, so leaves are full rather than scattered over cells with
-//!   one or two surfels each (which nearly halves the node count, and with it the
-//!   bytes per surfel of tree.pbgi). A run longer than `leaf_size` at the depth limit (coincident or
-//!   duplicate surfels) is split by index into up to eight equal parts, so the depth is
-//!   bounded whatever the input.
+//!   below) whose surfels fit one leaf together are one leaf, so leaves are full
+//!   rather than scattered over cells with one or two surfels each (which nearly halves
+//!   the node count, and with it the bytes per surfel of tree.pbgi). A run longer than
+//!   `leaf_size` at the depth limit (coincident or duplicate surfels) is split by index
+//!   into up to eight equal parts, so the depth is bounded whatever the input.
 //! - **Parting** ([`crate::parting`]). Before splitting into octants, a node may part
 //!   its surfels into groups, each a subtree of its own: the pieces of the mesh it holds
 //!   whole (a box standing on the floor, a wall's sheet; the rest of the node is one
@@ -23,8 +23,8 @@
 //!   (dark room over lit, per receiver / default) 2.33e-3 / 2.49e-3 → 1.06e-3 / 1.26e-3
 //!   with the sheets facing each other, but 1.63e-3 / 1.98e-3 → 1.85e-3 / 2.17e-3 facing
 //!   out (the wall's two sheets alone leave gaps in their coverage that the light behind
-//!   shows through); Sponza's atrium (640×360, 4 spp, against 256 spp) 11.72 → 11.74 %,
-//!   at 2 % more instructions.
+//!   shows through); Sponza's atrium (640×360, 4 spp, against 256 spp) 11.72 → 11.74 %.
+//!   Gather runs 0.1 % (Sponza) to 2.5 % (Cornell box, per receiver) more instructions.
 //! - **Layout.** Nodes are stored depth first; `size[i]` is the number of nodes in the
 //!   subtree of `i` (itself included), so its first child is `i + 1`, its next sibling
 //!   `i + size[i]`, and a traversal is a forward scan that skips refused subtrees. A

@@ -214,7 +214,6 @@ pub fn part_nodes(
                         // Shares of pieces that reach past the node: no node below holds
                         // one whole.
                         (_, 0) => Decision::Uniform,
-                        (1, _) => Decision::Uniform,
                         _ => Decision::Pieces(whole),
                     }
                 }
