@@ -78,7 +78,8 @@
 //! default (factorized and interpolated), whose indirect layer is 3 % too dark on
 //! average (mean ratio 0.968), most of it where several surfaces share texels at R 16.
 //! Over the tree parted by piece of the mesh and by facing ([`crate::parting`],
-//! 2026-12-21): 1.46 % and 1.60 %, the indirect layer's mean ratio 0.988.
+//! 2026-12-21): 1.46 % and 1.60 % (1.72 % and 1.84 % that day without it), the indirect
+//! layer's mean ratio 0.988 (0.968).
 
 use crate::Rgb;
 use crate::sampling::{orthonormal_basis, square_to_disk};

@@ -15,8 +15,9 @@
 //!   its surfels into groups, each a subtree of its own: the pieces of the mesh it holds
 //!   whole (a box standing on the floor, a wall's sheet; the rest of the node is one
 //!   group more), or, in a whole piece that is convex, its facings (each face of a box).
-//!   No cluster larger than a leaf then holds a piece together with what lies behind it
-//!   (groups small enough to share a leaf still do). Measured against
+//!   Wherever a node holds a piece whole, no cluster above a leaf then holds it
+//!   together with what lies behind it (nodes of more than eight pieces split in space
+//!   first, and shares of pieces that reach past a node stay together). Measured against
 //!   the octree alone (`build-tree --no-parting`), 2026-12-21: the Cornell box front
 //!   (512², 4 spp, against a 4096-spp path-traced reference) 1.72 → 1.46 % per receiver
 //!   and 1.84 → 1.60 % by default; the thin-wall rooms of `tests/extreme.rs` at 240²

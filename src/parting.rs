@@ -14,9 +14,11 @@
 //!   holding two to eight pieces parts out those it holds whole, each a group, and the
 //!   rest of the node (shares of pieces that reach past it) is one group more; each
 //!   group is an octree of its own below it. So a box standing on a floor, or a wall's
-//!   sheet, is never one cluster with the floor, and the microbuffer's plane rules can
-//!   put what lies behind it behind it. A piece that reaches past the node (a room's
-//!   shell, a floor under everything) is not cut at an octant's border: on Sponza,
+//!   sheet, stays out of the floor's clusters wherever a node holds it whole, and the
+//!   microbuffer's plane rules can put what lies behind it behind it (a node of more
+//!   than eight pieces splits in space first, and groups small enough to share a leaf
+//!   still do). A piece that reaches past the node (a room's shell, a floor under
+//!   everything) is not parted out where a node holds only a share of it: on Sponza,
 //!   parting every node's pieces, whole or not (68 nodes), moved the error against the
 //!   path tracer from 11.72 to 11.93 %; parting out whole pieces only (33 nodes) keeps
 //!   11.74 %. A node of more than eight pieces splits in space first (eight is what one
@@ -39,9 +41,9 @@
 //! **Keys.** The octree splits a node by the next octal digit of its surfels' Morton
 //! codes ([`crate::octree`]). A parted node at level L gets its surfels' group (a whole
 //! piece's rank among the node's whole pieces, the rest after them; or the facing) as
-//! digit L, and the remaining
-//! Morton digits move one place down (the finest is dropped), so the same builder makes
-//! the groups its children. Decisions go top down; a piece's group decides again below.
+//! digit L, and the remaining Morton digits move one place down (the finest is
+//! dropped), so the same builder makes the groups its children. Decisions go top down;
+//! a piece's group decides again below.
 //!
 //! What it changes, measured against the octree alone: see [`crate::octree`].
 
@@ -70,7 +72,8 @@ pub fn facing(n: Vec3) -> u8 {
 /// What a node calls for.
 #[derive(Clone, Debug, PartialEq, Eq)]
 enum Decision {
-    /// Nothing to part, here or below: one facing, or a share of one piece.
+    /// Nothing to part, here or below: one facing, or shares of pieces that reach past
+    /// the node (or, all one piece, any node below the root).
     Uniform,
     /// The pieces it holds whole (these, ascending) part out, each a group, and the
     /// rest of it is one group more; each group decides again below.
@@ -189,8 +192,8 @@ pub fn part_nodes(
         piece_size[k] += 1;
     }
     let mut parted = Parted::default();
-    // (lo, hi, level, whether this very run's facings were decided already: a concave
-    // piece within one octant comes down again unchanged).
+    // (lo, hi, level, whether this very run's facings were decided already: a whole
+    // piece that is not convex, within one octant, comes down again unchanged).
     let mut pending = vec![(0usize, order.len(), 0u32, false)];
     let depth = max_depth.min(MORTON_LEVELS);
     while let Some((lo, hi, level, settled)) = pending.pop() {
@@ -280,7 +283,7 @@ mod tests {
     }
 
     #[test]
-    fn a_room_corner_stays_one_cluster_and_a_box_edge_parts() {
+    fn a_room_corner_is_no_convex_piece_and_a_box_edge_is() {
         let r = vec![0.02; 400 * 2];
         // Concave: a floor (up) in front of a wall (facing +x) that stands on its edge.
         let mut corner = (Vec::new(), Vec::new());

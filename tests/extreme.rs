@@ -129,10 +129,10 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// only. No path of light reaches the right room, so its render must be black but for leaks
 /// through the wall; the bound is a fraction of the lit room's brightness. Direct light is
 /// exact (0: shadow rays are watertight); gathered light leaks 0.12–0.18 % with the sheets
-/// facing each other and 0.19–0.26 % facing out (measured). Facing out, that is a little
-/// more than before the tree parted the sheets from the room they stand in
-/// (`pbgi::parting`): the two sheets alone leave gaps in their coverage that the light
-/// behind shows through. Before that change: 0.26–0.40 % and 0.16–0.27 % (0.29–0.43 %
+/// facing each other and 0.19–0.26 % facing out (measured). Before the tree parted the
+/// sheets from the room they stand in (`pbgi::parting`): 0.26–0.40 % and 0.16–0.27 %;
+/// facing out, the parting moved the 240² rooms 10–13 % up, as the two sheets alone leave
+/// gaps in their coverage that the light behind shows through (0.29–0.43 %
 /// and 0.17–0.28 % before a cluster's plane hid what lies beyond it however wide its tolerance; 0.32–0.45 %
 /// and 0.19–0.29 % before faces meeting at a corner counted as side by side in a texel, not
 /// the wall's back as nested behind the side wall or floor it meets; 0.88–0.96 % before the
@@ -184,7 +184,7 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
             eprintln!("thin wall, sheets {sheets} {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
             assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
             assert_eq!(direct, 0.0, "sheets {sheets}: direct light through the wall");
-            // 25 % above the largest measured (2.58e-3), so that a change that lets
+            // About 28 % above the largest measured (2.58e-3), so that a change that lets
             // more through fails here rather than going unnoticed.
             assert!(leak < 3.3e-3, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
         }
