@@ -52,6 +52,25 @@ use rayon::prelude::*;
 /// Morton levels available in 63 bits.
 pub const MORTON_LEVELS: u32 = 21;
 
+/// Bit offset of the octal digit of `level` (0: the root's) in a 63-bit Morton key.
+#[inline]
+pub(crate) fn digit_shift(level: u32) -> u32 {
+    3 * (MORTON_LEVELS - 1 - level)
+}
+
+/// The non-empty runs `[a, b)` of `run` (sorted keys, all alike above `level`) by the
+/// digit of `level`, in ascending order of the digit; `key` reads an item's key.
+pub(crate) fn digit_runs<T>(run: &[T], level: u32, key: impl Fn(&T) -> u64) -> impl Iterator<Item = (usize, usize)> {
+    let shift = digit_shift(level);
+    let mut a = 0;
+    (0..8u64).filter_map(move |digit| {
+        let b = a + run[a..].partition_point(|t| (key(t) >> shift) & 7 <= digit);
+        let part = (b > a).then_some((a, b));
+        a = b;
+        part
+    })
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TreeParams {
     /// Most surfels a leaf holds (except where the depth limit forces more splits).
@@ -414,25 +433,18 @@ impl Builder<'_> {
             }
             return parts;
         }
-        let shift = 3 * (MORTON_LEVELS - 1 - level);
-        let run = &self.keys[lo..hi];
         let leaf = self.params.leaf_size as usize;
-        let mut a = 0;
-        for digit in 0..8u64 {
-            let b = a + run[a..].partition_point(|&k| (k >> shift) & 7 <= digit);
-            if b > a {
-                // Consecutive octants that fit one leaf together become one leaf.
-                match parts.len.checked_sub(1).map(|l| &mut parts.part[l]) {
-                    Some(last) if last.1 == lo + a && (last.1 - last.0) + (b - a) <= leaf && b - a <= leaf => {
-                        last.1 = lo + b;
-                    }
-                    _ => {
-                        parts.part[parts.len] = (lo + a, lo + b, level + 1);
-                        parts.len += 1;
-                    }
+        for (a, b) in digit_runs(&self.keys[lo..hi], level, |&k| k) {
+            // Consecutive octants that fit one leaf together become one leaf.
+            match parts.len.checked_sub(1).map(|l| &mut parts.part[l]) {
+                Some(last) if last.1 == lo + a && (last.1 - last.0) + (b - a) <= leaf && b - a <= leaf => {
+                    last.1 = lo + b;
+                }
+                _ => {
+                    parts.part[parts.len] = (lo + a, lo + b, level + 1);
+                    parts.len += 1;
                 }
             }
-            a = b;
         }
         parts
     }

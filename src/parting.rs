@@ -47,7 +47,7 @@
 //!
 //! What it changes, measured against the octree alone: see [`crate::octree`].
 
-use crate::octree::MORTON_LEVELS;
+use crate::octree::{MORTON_LEVELS, digit_runs, digit_shift};
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -145,7 +145,7 @@ const PARALLEL_SORT: usize = 1 << 16;
 /// Rewrites `run`'s keys with `group(index)` as the digit of `level` (the digits below
 /// move one place down) and sorts it again.
 fn part(run: &mut [(u64, u32)], level: u32, group: impl Fn(u32) -> u64) {
-    let shift = 3 * (MORTON_LEVELS - 1 - level);
+    let shift = digit_shift(level);
     // Digits above `level` stay; the digit of `level` becomes the group.
     let below = (1u64 << (shift + 3)) - 1;
     for (key, i) in run.iter_mut() {
@@ -238,16 +238,10 @@ pub fn part_nodes(
             }
             Decision::Mixed => true,
         };
-        // The octants (or groups) one level down decide again.
-        let shift = 3 * (MORTON_LEVELS - 1 - level);
-        let mut a = 0;
-        for digit in 0..8u64 {
-            let b = a + run[a..].partition_point(|&(k, _)| (k >> shift) & 7 <= digit);
-            if b > a {
-                // A run that comes down whole keeps what was decided about it.
-                pending.push((lo + a, lo + b, level + 1, settle && b - a == hi - lo));
-            }
-            a = b;
+        // The octants (or groups) one level down decide again; a run that comes down
+        // whole keeps what was decided about it.
+        for (a, b) in digit_runs(run, level, |&(k, _)| k) {
+            pending.push((lo + a, lo + b, level + 1, settle && b - a == hi - lo));
         }
     }
     parted
