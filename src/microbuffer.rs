@@ -269,10 +269,17 @@ pub struct Microbuffer {
     /// Traversal stack, kept here so that gathers reuse its allocation.
     pub stack: Vec<u32>,
     origin: Vec3,
-    /// The texel map of the last [`Microbuffer::import`], reused while the normal stays
-    /// bitwise the same (the receivers of a cluster on one flat face).
-    import_map: ImportMap,
+    /// The texel maps of the last few [`Microbuffer::import`]s, each reused while its
+    /// normal and shared axis stay bitwise the same: a cluster's receivers lie on a few
+    /// flat faces (a room's corner: two or three), and they come in no face order.
+    import_maps: Vec<ImportMap>,
+    /// Which of `import_maps` the next new map replaces (round robin).
+    import_next: usize,
 }
+
+/// How many import maps a buffer keeps: a cluster's receivers see up to three faces'
+/// normals in the Cornell box's corners (4 maps per cluster with one kept, 1.2 with 4).
+const IMPORT_MAPS_KEPT: usize = 4;
 
 /// For one receiver normal and shared axis, each texel's world direction and the
 /// [`SphereBuffer`] texel (half · R² + index) its centre falls in.
@@ -423,7 +430,8 @@ impl Microbuffer {
             frame: [Vec3::X, Vec3::Y, Vec3::Z],
             stack: Vec::new(),
             origin: Vec3::ZERO,
-            import_map: ImportMap::default(),
+            import_maps: Vec::new(),
+            import_next: 0,
         }
     }
 
@@ -465,16 +473,23 @@ impl Microbuffer {
         self.frame = [t, b, normal];
         self.origin = origin;
         let key = [normal, shared.axis()].map(|v| v.to_array().map(f32::to_bits));
-        if self.import_map.key != Some(key) || self.import_map.source.len() != layout.direction.len() {
-            self.map_import(layout, shared, key);
-        }
+        let found = self.import_maps.iter().position(|m| m.key == Some(key) && m.source.len() == layout.direction.len());
+        let slot = match found {
+            Some(k) => k,
+            None => self.map_import(layout, shared, key),
+        };
         let n = self.res * self.res;
         let offset = origin - shared.centre();
-        let map = &self.import_map;
+        let map = &self.import_maps[slot];
         for (t, (&src, world)) in map.source.iter().zip(&map.world).enumerate() {
             let (k, s) = (src as usize / n, src as usize % n);
             let half = &shared.halves[k];
             let mut texel = half.texels[s];
+            if texel.occlusion == 0.0 && texel.occlusion2 == 0.0 {
+                // Nothing but the rest (or nothing at all): no surface to move or grow.
+                self.texels[t] = texel;
+                continue;
+            }
             let shift = offset.dot(*world);
             // Seen from the receiver, a surface at distance t from the centre lies at
             // about t − shift and looks m = (t / (t − shift))² as large. A texel it only
@@ -511,24 +526,39 @@ impl Microbuffer {
         }
     }
 
-    /// Fills the import map for the current frame and `shared`'s axis, under `key`.
-    fn map_import(&mut self, layout: &Layout, shared: &SphereBuffer, key: [[u32; 3]; 2]) {
+    /// Makes the import map for the current frame and `shared`'s axis, under `key`, in
+    /// the kept slot it replaces, and returns that slot.
+    fn map_import(&mut self, layout: &Layout, shared: &SphereBuffer, key: [[u32; 3]; 2]) -> usize {
         let res = self.res as f32;
         let axis = shared.axis();
         let n = self.res * self.res;
-        let mut map = std::mem::take(&mut self.import_map);
+        let slot = self.import_next;
+        self.import_next = (slot + 1) % IMPORT_MAPS_KEPT;
+        if slot == self.import_maps.len() {
+            self.import_maps.push(ImportMap::default());
+        }
+        let mut map = std::mem::take(&mut self.import_maps[slot]);
         map.world.clear();
         map.source.clear();
-        for &d in &layout.direction {
+        // With the receiver's normal the shared axis, the frames are the same and each
+        // texel centre falls in the same texel of the first half (half a texel from any
+        // border, far beyond rounding): no need to map it.
+        let same_frame = key[0] == key[1];
+        for (t, &d) in layout.direction.iter().enumerate() {
             let world = self.to_world(d);
+            map.world.push(world);
+            if same_frame {
+                map.source.push(t as u32);
+                continue;
+            }
             let k = usize::from(world.dot(axis) < 0.0);
             let uv = hemisphere_to_square(shared.halves[k].to_local(world)) * res;
             let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
-            map.world.push(world);
             map.source.push((k * n + j * self.res + i) as u32);
         }
         map.key = Some(key);
-        self.import_map = map;
+        self.import_maps[slot] = map;
+        slot
     }
 
     /// Texel `t`'s energy: the nearest surface's splats with their exact coverages, and
