@@ -657,7 +657,9 @@ mod tests {
         for w in by_res.windows(2) {
             assert!(w[1] < w[0], "error by resolution {by_res:?}");
         }
-        // Measured 1.3 % at the finest setting.
+        // Measured 1.4 % at the finest setting (1.3 % before the microbuffer closed the gaps
+        // inside a surface's outline: closed, the occluder's hide a little more of the cap
+        // than this reference's ray to each surfel's centre does).
         assert!(by_sigma[3] < 0.015 && by_res[3] < 0.015, "{by_sigma:?} {by_res:?}");
     }
 

@@ -65,6 +65,26 @@
 //! black walls, 8 % above a black block, and a quarter of a lit box top seen at a
 //! shallow angle, all in texels that two surfaces share.
 //!
+//! Inside a surface's outline, what its splats leave open of a texel is the spacing
+//! between them, not an opening ([`Microbuffer::interior_fill`]): where the nearest
+//! surface covers at least 0.3 of a texel (enlarged), continues by the same-surface test
+//! into all four neighbours (covering 0.25 of each, exactly) and leaves open a share that
+//! something behind would show through, the texel shows that surface alone, hiding what
+//! is behind, with its gap filled at the surface's mean radiance S₁/c₁ by the share the
+//! five texels' coverages fall short of five. Through those gaps the lit room beyond a
+//! thin wall had reached the dark room (`tests/extreme.rs`, sheets facing out:
+//! 0.19–0.26 % of the lit room's light, 0.12–0.19 % closed; facing each other 0.12–0.18 %,
+//! 0.12–0.17 %). Sponza's audit rose from 0.918 to 0.921 of ray casting's irradiance
+//! (median 0.928 to 0.936), its error against the path tracer fell from 11.74 to 11.63 %
+//! (640×360, 4 spp); the Cornell box's from 1.60 to 1.58 % by default (1.46 to 1.44 %
+//! per receiver), its indirect layer's mean ratio 0.990 (0.988), its audit unchanged;
+//! for 1.5 % more instructions (cachegrind, the Cornell box at 96², factorized, one
+//! receiver per pixel). Filling the whole gap (S₁/c₁ over the texel) lifted Sponza's
+//! audit to 0.931 (median 0.946), but a curved emitter's texels beside ones holding
+//! twice their share came out too bright, and `gather`'s convergence test rose from
+//! 1.3 % to 2.3 % error; closing also the texels that the nearest surface already hides
+//! (enlarged coverage ≥ 1) or that have nothing behind cost 27 % more instructions.
+//!
 //! Splats belong to a layer's surface when their normals agree (cos > 0.5) and the
 //! splat lies on its plane within both splats' tolerances (a cluster's thickness), or
 //! within the sagitta a smooth surface bending between the two normals would have: a
@@ -79,7 +99,8 @@
 //! average (mean ratio 0.968), most of it where several surfaces share texels at R 16.
 //! Over the tree parted by piece of the mesh and by facing ([`crate::parting`],
 //! 2026-12-21): 1.46 % and 1.60 % (1.72 % and 1.84 % that day without it), the indirect
-//! layer's mean ratio 0.988 (0.968).
+//! layer's mean ratio 0.988 (0.968); with the gaps inside a surface closed (above),
+//! 1.44 % and 1.58 %, ratio 0.990.
 
 use crate::Rgb;
 use crate::sampling::{orthonormal_basis, square_to_disk};
@@ -172,6 +193,18 @@ fn mean_cosine(a0: f64, a1: f64, b0: f64, b1: f64) -> f64 {
 pub const SQUARE_INFLATION: f32 = 1.5;
 /// Radius of an exact disk's occluding footprint over the disk's own radius.
 pub const DISK_INFLATION: f32 = 1.25;
+
+/// Least enlarged coverage of a texel by its nearest surface for the texel to count as
+/// inside that surface ([`Microbuffer::interior_fill`]). Below it the surface only grazes
+/// the texel, and closing the rest would stretch a sliver over what lies behind: with no
+/// threshold, texels a dark surface covered by a few hundredths hid the sunlit patch
+/// beyond them from a Sponza receiver (gathered / ray-cast 0.19 at that audit point).
+const INTERIOR_OWN_OCCLUSION: f32 = 0.3;
+/// Least exact coverage by the same surface of each of the four neighbours. Exact, not
+/// enlarged: a surface's outline reaches a few hundredths into the texels beyond it, and
+/// enlarged, that passed for continuing (a black occluder's outline texels, closed, cost
+/// a receiver under it 0.9 % of the light of the lit dome beyond).
+const INTERIOR_NEIGHBOUR_COVERAGE: f32 = 0.25;
 
 /// Sub-texel positions of the exact disk rasteriser (a 2×2 stratified pattern).
 const SUBSAMPLES: [(f32, f32); 4] = [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)];
@@ -473,7 +506,8 @@ impl Microbuffer {
         self.frame = [t, b, normal];
         self.origin = origin;
         let key = [normal, shared.axis()].map(|v| v.to_array().map(f32::to_bits));
-        let found = self.import_maps.iter().position(|m| m.key == Some(key) && m.source.len() == layout.direction.len());
+        let found =
+            self.import_maps.iter().position(|m| m.key == Some(key) && m.source.len() == layout.direction.len());
         let slot = match found {
             Some(k) => k,
             None => self.map_import(layout, shared, key),
@@ -598,6 +632,14 @@ impl Microbuffer {
     fn composite(&self, t: usize) -> (Rgb, f32) {
         let (s1, c1) = (self.texels[t].radiance, self.texels[t].coverage);
         let o1 = self.texels[t].occlusion.min(1.0);
+        let texel = &self.texels[t];
+        if texel.occlusion < 1.0
+            && (texel.behind_cover > 0.0 || texel.occlusion2 > 0.0)
+            && let Some(fill) = self.interior_fill(t)
+        {
+            // The surface's mean radiance over the part of the gap it fills.
+            return (s1 + s1 * ((1.0 - c1).max(0.0) * fill / c1), 1.0);
+        }
         let (er, cr) = (self.texels[t].behind, self.texels[t].behind_cover);
         if self.texels[t].occlusion2 == 0.0 {
             let share = seen_share(o1, cr);
@@ -619,6 +661,43 @@ impl Microbuffer {
         self.texels[t].occlusion2 > 0.0
             && is_far_side(&self.front2[t], self.texels[t].radiance2)
             && !in_front_of(&self.front2[t], &self.front[t])
+    }
+
+    /// How much of texel `t`'s gap its nearest surface fills, if `t` lies inside that
+    /// surface's outline rather than on it: the surface covers a fair share of the texel
+    /// itself ([`INTERIOR_OWN_OCCLUSION`]) and continues, by the same-surface test, into
+    /// each of its four neighbours, covering part of each ([`INTERIOR_NEIGHBOUR_COVERAGE`]).
+    /// Then what it leaves open of the texel is a gap between its splats, not what lies
+    /// beside its edge, and [`Self::composite`] closes it. The gap is filled by the share
+    /// the five texels' coverages fall short of five in all, over all their gaps: splats
+    /// are binned whole, so a neighbour can hold more than its texel of the surface's
+    /// light, and what it holds beyond must not be counted twice. None on the map's
+    /// border, where a neighbour is missing.
+    #[inline]
+    fn interior_fill(&self, t: usize) -> Option<f32> {
+        let r = self.res;
+        let (i, j) = (t % r, t / r);
+        let c1 = self.texels[t].coverage;
+        if c1 <= 0.0
+            || self.texels[t].occlusion < INTERIOR_OWN_OCCLUSION
+            || i == 0
+            || j == 0
+            || i + 1 == r
+            || j + 1 == r
+        {
+            return None;
+        }
+        let front = &self.front[t];
+        let (mut total, mut gaps) = (c1, (1.0 - c1).max(0.0));
+        for n in [t - 1, t + 1, t - r, t + r] {
+            let c = self.texels[n].coverage;
+            if c < INTERIOR_NEIGHBOUR_COVERAGE || !same_surface(front, &self.front[n]) {
+                return None;
+            }
+            total += c;
+            gaps += (1.0 - c).max(0.0);
+        }
+        Some(if gaps > 0.0 { ((5.0 - total) / gaps).clamp(0.0, 1.0) } else { 0.0 })
     }
 
     /// Whether splat surface `s` lies beyond the plane of texel `t`'s second surface,
@@ -1254,6 +1333,65 @@ mod tests {
         mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &sheet);
         mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
         assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+    }
+
+    #[test]
+    fn gaps_inside_a_surface_close_and_its_outline_stays_open() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        let (ci, cj) = (7, 5);
+        let centre = l.direction[cj * 16 + ci];
+        // A wall of radiance 0.5 facing the receiver, 1 away along the centre texel's
+        // direction, and a lit room (radiance 1) beyond it at 3.
+        let on_plane = |dir: Vec3, d: f32| dir * (d / dir.dot(centre));
+        let wall =
+            |dir: Vec3| SplatSurface { point: on_plane(dir, 1.0), normal: -centre, tolerance: 0.01, disk_radius: 0.02 };
+        let room =
+            |dir: Vec3| SplatSurface { point: on_plane(dir, 3.0), normal: -centre, tolerance: 0.01, disk_radius: 0.02 };
+        let sub = |share: f32| share * l.texel_solid_angle;
+        // The wall over a 3×3 block of texels, each with a gap (its splats cover 80 % of
+        // each texel, 40 % of the centre's), and the room over the texels and around them.
+        let fill = |mb: &mut Microbuffer, centre_share: f32, corner_texel_away: bool| {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            for j in cj - 2..=cj + 2 {
+                for i in ci - 2..=ci + 2 {
+                    let dir = l.direction[j * 16 + i];
+                    let in_block = i.abs_diff(ci) <= 1 && j.abs_diff(cj) <= 1;
+                    let skip = corner_texel_away && (i, j) == (ci + 1, cj);
+                    if in_block && !skip {
+                        let share = if (i, j) == (ci, cj) { centre_share } else { 0.8 };
+                        mb.splat_square(&l, dir, on_plane(dir, 1.0).length(), sub(share), Rgb::splat(0.5), &wall(dir));
+                    }
+                    mb.splat_square(&l, dir, on_plane(dir, 3.0).length(), sub(1.0), Rgb::ONE, &room(dir));
+                }
+            }
+        };
+        let (t, east, north) = (cj * 16 + ci, cj * 16 + ci + 1, (cj + 1) * 16 + ci);
+        // Inside the wall the gaps are the splats' spacing, not openings: the centre shows
+        // the wall alone, at its radiance, and hides the room.
+        fill(&mut mb, 0.4, false);
+        assert!((mb.texel_energy(t).x - 0.5).abs() < 1e-4, "light through the wall: {}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+        // On the wall's outline (the room beyond the east or north neighbour) the open
+        // 20 % is the room's: 0.8 · 0.5 + 0.2 · 1.
+        for edge in [east, north] {
+            assert!((mb.texel_energy(edge).x - 0.6).abs() < 1e-4, "outline {edge}: {}", mb.texel_energy(edge).x);
+        }
+        // A neighbour holding more than its texel of the wall (its splats binned there
+        // whole, 1.3 of a texel) has some of the centre's share: the centre fills only
+        // the five texels' shortfall (0.4 + 3 · 0.8 + 1.3 of 5, 0.9 of their 1.2 open),
+        // 0.5 · (0.4 + 0.6 · 0.75), and still hides the room.
+        fill(&mut mb, 0.4, false);
+        let east_dir = l.direction[east];
+        mb.splat_square(&l, east_dir, on_plane(east_dir, 1.0).length(), sub(0.5), Rgb::splat(0.5), &wall(east_dir));
+        assert!((mb.texel_energy(t).x - 0.425).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+        // A neighbour on another surface makes the centre an outline texel too.
+        fill(&mut mb, 0.4, true);
+        assert!((mb.texel_energy(t).x - 0.8).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // A wall that only grazes the centre (20 %, under the threshold) leaves it open.
+        fill(&mut mb, 0.2, false);
+        assert!((mb.texel_energy(t).x - 0.9).abs() < 1e-4, "{}", mb.texel_energy(t).x);
     }
 
     #[test]
