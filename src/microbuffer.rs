@@ -66,12 +66,13 @@
 //! shallow angle, all in texels that two surfaces share.
 //!
 //! Inside a surface's outline, what its splats leave open of a texel is the spacing
-//! between them, not an opening ([`Microbuffer::interior_fill`]): where the nearest
+//! between them, not an opening (`Microbuffer::interior_fill`): where the nearest
 //! surface covers at least 0.3 of a texel (enlarged), continues by the same-surface test
 //! into all four neighbours (covering 0.25 of each, exactly) and leaves open a share that
 //! something behind would show through, the texel shows that surface alone, hiding what
-//! is behind, with its gap filled at the surface's mean radiance S₁/c₁ by the share the
-//! five texels' coverages fall short of five. Through those gaps the lit room beyond a
+//! is behind, with its gap filled at the surface's mean radiance S₁/c₁ by the share
+//! f = clamp((5 − Σc) / Σ max(0, 1 − c), 0, 1) over the texel and its four neighbours
+//! (how far their coverages fall short of five, over all their gaps). Through those gaps the lit room beyond a
 //! thin wall had reached the dark room (`tests/extreme.rs`, sheets facing out:
 //! 0.19–0.26 % of the lit room's light, 0.12–0.19 % closed; facing each other 0.12–0.18 %,
 //! 0.12–0.17 %). Sponza's audit rose from 0.918 to 0.921 of ray casting's irradiance
@@ -195,12 +196,14 @@ pub const SQUARE_INFLATION: f32 = 1.5;
 pub const DISK_INFLATION: f32 = 1.25;
 
 /// Least enlarged coverage of a texel by its nearest surface for the texel to count as
-/// inside that surface ([`Microbuffer::interior_fill`]). Below it the surface only grazes
+/// inside that surface (`Microbuffer::interior_fill`). Below it the surface only grazes
 /// the texel, and closing the rest would stretch a sliver over what lies behind: with no
 /// threshold, texels a dark surface covered by a few hundredths hid the sunlit patch
 /// beyond them from a Sponza receiver (gathered / ray-cast 0.19 at that audit point).
 const INTERIOR_OWN_OCCLUSION: f32 = 0.3;
-/// Least exact coverage by the same surface of each of the four neighbours. Exact, not
+/// Least exact coverage of each of the four neighbours by its nearest surface, which must
+/// be the same surface as the texel's (the same surface as a neighbour's second layer
+/// does not count). Exact, not
 /// enlarged: a surface's outline reaches a few hundredths into the texels beyond it, and
 /// enlarged, that passed for continuing (a black occluder's outline texels, closed, cost
 /// a receiver under it 0.9 % of the light of the lit dome beyond).
@@ -502,6 +505,7 @@ impl Microbuffer {
     /// the shared texel its centre direction falls in (both maps have texels of 2π/R² sr,
     /// so a texel's energy carries over); depths shift by the offset along the direction.
     pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
+        debug_assert_eq!(shared.halves[0].res, self.res, "a shared far field of another resolution");
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
         self.origin = origin;
@@ -597,7 +601,8 @@ impl Microbuffer {
 
     /// Texel `t`'s energy: the nearest surface's splats with their exact coverages, and
     /// what lies behind (the second surface, and beyond it the rest) through the share
-    /// the nearest surface's enlarged coverage leaves open.
+    /// the nearest surface's enlarged coverage leaves open, unless the texel lies inside
+    /// that surface's outline ([`Self::composite`]).
     #[inline]
     pub fn texel_energy(&self, t: usize) -> Rgb {
         self.composite(t).0
@@ -627,25 +632,30 @@ impl Microbuffer {
     /// - anything else takes what it covers of the open part first: side by side with
     ///   what is in front, as where a floor meets the wall in front of it.
     ///
-    /// The rest then fits in what is still open if it can ([`seen_share`]).
+    /// The rest then fits in what is still open if it can ([`seen_share`]). But a texel
+    /// inside its nearest surface's outline ([`Self::interior_fill`]) shows that surface
+    /// alone: its open share is a gap between the surface's splats, filled as far as the
+    /// neighbourhood's coverage falls short, and nothing behind shows through it.
     #[inline]
     fn composite(&self, t: usize) -> (Rgb, f32) {
-        let (s1, c1) = (self.texels[t].radiance, self.texels[t].coverage);
-        let o1 = self.texels[t].occlusion.min(1.0);
         let texel = &self.texels[t];
+        let (s1, c1) = (texel.radiance, texel.coverage);
+        let o1 = texel.occlusion.min(1.0);
         if texel.occlusion < 1.0
             && (texel.behind_cover > 0.0 || texel.occlusion2 > 0.0)
             && let Some(fill) = self.interior_fill(t)
         {
-            // The surface's mean radiance over the part of the gap it fills.
-            return (s1 + s1 * ((1.0 - c1).max(0.0) * fill / c1), 1.0);
+            // Inside the surface's outline: the surface alone, its mean radiance over
+            // what it covers and the part of the gap it fills; nothing behind shows.
+            let covered = c1 + (1.0 - c1).max(0.0) * fill;
+            return ((s1 / c1) * covered, covered);
         }
-        let (er, cr) = (self.texels[t].behind, self.texels[t].behind_cover);
-        if self.texels[t].occlusion2 == 0.0 {
+        let (er, cr) = (texel.behind, texel.behind_cover);
+        if texel.occlusion2 == 0.0 {
             let share = seen_share(o1, cr);
             return (s1 + share * er, c1 + share * cr);
         }
-        let (s2, c2, o2) = (self.texels[t].radiance2, self.texels[t].coverage2, self.texels[t].occlusion2.min(1.0));
+        let (s2, c2, o2) = (texel.radiance2, texel.coverage2, texel.occlusion2.min(1.0));
         // The share of the texel the second layer covers that the front left open.
         let seen2 = if self.second_is_nested(t) { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
         let frac2 = seen2 / o2;
@@ -1351,21 +1361,25 @@ mod tests {
         let sub = |share: f32| share * l.texel_solid_angle;
         // The wall over a 3×3 block of texels, each with a gap (its splats cover 80 % of
         // each texel, 40 % of the centre's), and the room over the texels and around them.
-        let fill = |mb: &mut Microbuffer, centre_share: f32, corner_texel_away: bool| {
+        let fill_with = |mb: &mut Microbuffer, centre_share: f32, east_away: bool, room_behind: bool| {
             mb.reset(Vec3::ZERO, Vec3::Z);
             for j in cj - 2..=cj + 2 {
                 for i in ci - 2..=ci + 2 {
                     let dir = l.direction[j * 16 + i];
                     let in_block = i.abs_diff(ci) <= 1 && j.abs_diff(cj) <= 1;
-                    let skip = corner_texel_away && (i, j) == (ci + 1, cj);
+                    let skip = east_away && (i, j) == (ci + 1, cj);
                     if in_block && !skip {
                         let share = if (i, j) == (ci, cj) { centre_share } else { 0.8 };
                         mb.splat_square(&l, dir, on_plane(dir, 1.0).length(), sub(share), Rgb::splat(0.5), &wall(dir));
                     }
-                    mb.splat_square(&l, dir, on_plane(dir, 3.0).length(), sub(1.0), Rgb::ONE, &room(dir));
+                    if room_behind {
+                        mb.splat_square(&l, dir, on_plane(dir, 3.0).length(), sub(1.0), Rgb::ONE, &room(dir));
+                    }
                 }
             }
         };
+        let fill =
+            |mb: &mut Microbuffer, centre_share: f32, east_away: bool| fill_with(mb, centre_share, east_away, true);
         let (t, east, north) = (cj * 16 + ci, cj * 16 + ci + 1, (cj + 1) * 16 + ci);
         // Inside the wall the gaps are the splats' spacing, not openings: the centre shows
         // the wall alone, at its radiance, and hides the room.
@@ -1380,18 +1394,23 @@ mod tests {
         // A neighbour holding more than its texel of the wall (its splats binned there
         // whole, 1.3 of a texel) has some of the centre's share: the centre fills only
         // the five texels' shortfall (0.4 + 3 · 0.8 + 1.3 of 5, 0.9 of their 1.2 open),
-        // 0.5 · (0.4 + 0.6 · 0.75), and still hides the room.
+        // covering 0.4 + 0.6 · 0.75 at the wall's 0.5, and still hides the room.
         fill(&mut mb, 0.4, false);
         let east_dir = l.direction[east];
         mb.splat_square(&l, east_dir, on_plane(east_dir, 1.0).length(), sub(0.5), Rgb::splat(0.5), &wall(east_dir));
         assert!((mb.texel_energy(t).x - 0.425).abs() < 1e-4, "{}", mb.texel_energy(t).x);
-        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4);
+        assert!((mb.texel_cover(t) - 0.85).abs() < 1e-4, "{}", mb.texel_cover(t));
         // A neighbour on another surface makes the centre an outline texel too.
         fill(&mut mb, 0.4, true);
         assert!((mb.texel_energy(t).x - 0.8).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         // A wall that only grazes the centre (20 %, under the threshold) leaves it open.
         fill(&mut mb, 0.2, false);
         assert!((mb.texel_energy(t).x - 0.9).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // With nothing behind the wall there is nothing to hide: the texel stays as its
+        // splats leave it (energy 0.2, cover 0.4).
+        fill_with(&mut mb, 0.4, false, false);
+        assert!((mb.texel_energy(t).x - 0.2).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 0.4).abs() < 1e-4, "{}", mb.texel_cover(t));
     }
 
     #[test]
