@@ -67,24 +67,25 @@
 //!
 //! Inside a surface's outline, what its splats leave open of a texel is the spacing
 //! between them, not an opening (`Microbuffer::interior_fill`): where the nearest
-//! surface covers at least 0.3 of a texel (enlarged), continues by the same-surface test
-//! into all four neighbours (covering 0.25 of each, exactly) and leaves open a share that
-//! something behind would show through, the texel shows that surface alone, hiding what
-//! is behind, with its gap filled at the surface's mean radiance S₁/c₁ by the share
-//! f = clamp((5 − Σc) / Σ max(0, 1 − c), 0, 1) over the texel and its four neighbours
-//! (how far their coverages fall short of five, over all their gaps). Through those gaps the lit room beyond a
-//! thin wall had reached the dark room (`tests/extreme.rs`, sheets facing out:
-//! 0.19–0.26 % of the lit room's light, 0.12–0.19 % closed; facing each other 0.12–0.18 %,
-//! 0.12–0.17 %). Sponza's audit rose from 0.918 to 0.921 of ray casting's irradiance
-//! (median 0.928 to 0.936), its error against the path tracer fell from 11.74 to 11.63 %
-//! (640×360, 4 spp); the Cornell box's from 1.60 to 1.58 % by default (1.46 to 1.44 %
-//! per receiver), its indirect layer's mean ratio 0.990 (0.988), its audit unchanged;
-//! for 1.5 % more instructions (cachegrind, the Cornell box at 96², factorized, one
-//! receiver per pixel). Filling the whole gap (S₁/c₁ over the texel) lifted Sponza's
-//! audit to 0.931 (median 0.946), but a curved emitter's texels beside ones holding
-//! twice their share came out too bright, and `gather`'s convergence test rose from
-//! 1.3 % to 2.3 % error; closing also the texels that the nearest surface already hides
-//! (enlarged coverage ≥ 1) or that have nothing behind cost 27 % more instructions.
+//! surface covers at least 0.3 of a texel (enlarged), continues by the same-surface
+//! test into all four neighbours (covering 0.25 of each, exactly) and leaves open a
+//! share that something behind would show through, the texel shows that surface alone,
+//! hiding what is behind, with its gap filled at the surface's mean radiance S₁/c₁ by
+//! the share f = clamp((5 − Σc) / Σ max(0, 1 − c), 0, 1) over the texel and its four
+//! neighbours (how far their coverages fall short of five, over all their gaps).
+//! Through those gaps the lit room beyond a thin wall had reached the dark room
+//! (`tests/extreme.rs`, sheets facing out: 0.19–0.26 % of the lit room's light,
+//! 0.12–0.19 % closed; facing each other 0.12–0.18 %, 0.12–0.17 %). Sponza's audit rose
+//! from 0.918 to 0.921 of ray casting's irradiance (median 0.928 to 0.936), its error
+//! against the path tracer fell from 11.74 to 11.63 % (640×360, 4 spp); the Cornell
+//! box's from 1.60 to 1.58 % by default (1.46 to 1.44 % per receiver), its indirect
+//! layer's mean ratio 0.990 (0.988), its audit unchanged; for 1.5 % more instructions
+//! (cachegrind, the Cornell box at 96², factorized, one receiver per pixel). Filling
+//! the whole gap (S₁/c₁ over the texel) lifted Sponza's audit to 0.931 (median 0.946),
+//! but a curved emitter's texels beside ones holding twice their share came out too
+//! bright, and `gather`'s convergence test rose from 1.3 % to 2.3 % error; closing also
+//! the texels that the nearest surface already hides (enlarged coverage ≥ 1) or that
+//! have nothing behind cost 27 % more instructions.
 //!
 //! Splats belong to a layer's surface when their normals agree (cos > 0.5) and the
 //! splat lies on its plane within both splats' tolerances (a cluster's thickness), or
@@ -201,12 +202,12 @@ pub const DISK_INFLATION: f32 = 1.25;
 /// threshold, texels a dark surface covered by a few hundredths hid the sunlit patch
 /// beyond them from a Sponza receiver (gathered / ray-cast 0.19 at that audit point).
 const INTERIOR_OWN_OCCLUSION: f32 = 0.3;
-/// Least exact coverage of each of the four neighbours by its nearest surface, which must
-/// be the same surface as the texel's (the same surface as a neighbour's second layer
-/// does not count). Exact, not
-/// enlarged: a surface's outline reaches a few hundredths into the texels beyond it, and
-/// enlarged, that passed for continuing (a black occluder's outline texels, closed, cost
-/// a receiver under it 0.9 % of the light of the lit dome beyond).
+/// Least exact coverage of each of the four neighbours by its nearest surface, which
+/// must be the same surface as the texel's (the same surface as a neighbour's second
+/// layer does not count). Exact, not enlarged: a surface's outline reaches a few
+/// hundredths into the texels beyond it, and enlarged, that passed for continuing (a
+/// black occluder's outline texels, closed, cost a receiver under it 0.9 % of the light
+/// of the lit dome beyond).
 const INTERIOR_NEIGHBOUR_COVERAGE: f32 = 0.25;
 
 /// Sub-texel positions of the exact disk rasteriser (a 2×2 stratified pattern).
