@@ -1108,10 +1108,22 @@ mod tests {
         shared.reset(Vec3::new(0.1, 0.0, 0.0), Vec3::Z);
         // Something different in every shared texel, so any wrong mapping shows.
         fill_distinct(&mut shared);
-        let normals =
-            [Vec3::Z, Vec3::new(0.6, 0.0, 0.8), Vec3::new(0.0, 0.0, 1.0), Vec3::new(-0.0, 0.0, 1.0), -Vec3::Z];
+        // Six different normal bits in all (−0.0 is not 0.0), more than the maps kept, and
+        // then the first two again, whose maps have gone: remade, they must agree too.
+        let normals = [
+            Vec3::Z,
+            Vec3::new(0.6, 0.0, 0.8),
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(-0.0, 0.0, 1.0),
+            -Vec3::Z,
+            Vec3::new(0.0, 0.6, 0.8),
+            Vec3::new(0.8, 0.0, 0.6),
+            Vec3::Z,
+            Vec3::new(0.6, 0.0, 0.8),
+        ];
+        let origins = [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::ONE, Vec3::NEG_Y].into_iter().cycle();
         let mut reused = Microbuffer::new(8);
-        for (n, origin) in normals.iter().zip([Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::ONE, Vec3::NEG_Y]) {
+        for (n, origin) in normals.iter().zip(origins) {
             let mut fresh = Microbuffer::new(8);
             fresh.import(&l, &shared, origin, *n);
             reused.import(&l, &shared, origin, *n);
@@ -1125,6 +1137,7 @@ mod tests {
                 reused.texels.iter().map(|x| x.depth).collect::<Vec<_>>(),
                 "normal {n}"
             );
+            assert!(reused.import_maps.len() <= IMPORT_MAPS_KEPT);
         }
     }
 
