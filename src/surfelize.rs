@@ -379,30 +379,43 @@ pub fn surfelize(
     // the scene's extent in offset).
     let scene_extent =
         tris.positions.iter().flatten().filter(|p| p.is_finite()).fold(0.0f32, |m, p| m.max(p.abs().max_element()));
-    let drop_inside = |removed: &mut [bool], pairs: &[(u32, u32)], goes: &dyn Fn(usize, Vec3) -> bool| {
+    // Faces own disjoint runs of candidates and each candidate's fate depends on it
+    // alone, so the faces, and a large face's candidates, are scanned in parallel (the
+    // contact rays were a serial seventh of Sponza's surfelize) and the marks applied
+    // after: the same marks in any order, whatever the thread count.
+    let drop_inside = |removed: &mut [bool], pairs: &[(u32, u32)], goes: &(dyn Fn(usize, Vec3) -> bool + Sync)| {
         let mut others_of: std::collections::BTreeMap<u32, Vec<u32>> = std::collections::BTreeMap::new();
         for &(face, other) in pairs {
             others_of.entry(face).or_default().push(other);
         }
-        for (&face, others) in &others_of {
-            let t = face as usize;
-            let bounds: Vec<crate::bounds::Aabb> = others
-                .iter()
-                .map(|&f| {
-                    let b = crate::bounds::Aabb::from_points(&tris.positions[f as usize]);
-                    let slack = Vec3::splat(2e-4 * scene_extent + 1e-5 * b.extent().max_element());
-                    crate::bounds::Aabb { min: b.min - slack, max: b.max + slack }
-                })
-                .collect();
-            for i in (starts[t] - first) as usize..(starts[t + 1] - first) as usize {
-                let p = cand_position[i];
-                let inside = |(&f, b): (&u32, &crate::bounds::Aabb)| {
-                    b.contains(p) && triangle::contains_coplanar(&tris.positions[f as usize], p)
-                };
-                if !removed[i] && others.iter().zip(&bounds).any(inside) && goes(t, p) {
-                    removed[i] = true;
-                }
-            }
+        let faces: Vec<(u32, Vec<u32>)> = others_of.into_iter().collect();
+        let seen: &[bool] = removed;
+        let marked: Vec<Vec<usize>> = faces
+            .par_iter()
+            .map(|(face, others)| {
+                let t = *face as usize;
+                let bounds: Vec<crate::bounds::Aabb> = others
+                    .iter()
+                    .map(|&f| {
+                        let b = crate::bounds::Aabb::from_points(&tris.positions[f as usize]);
+                        let slack = Vec3::splat(2e-4 * scene_extent + 1e-5 * b.extent().max_element());
+                        crate::bounds::Aabb { min: b.min - slack, max: b.max + slack }
+                    })
+                    .collect();
+                ((starts[t] - first) as usize..(starts[t + 1] - first) as usize)
+                    .into_par_iter()
+                    .filter(|&i| {
+                        let p = cand_position[i];
+                        let inside = |(&f, b): (&u32, &crate::bounds::Aabb)| {
+                            b.contains(p) && triangle::contains_coplanar(&tris.positions[f as usize], p)
+                        };
+                        !seen[i] && others.iter().zip(&bounds).any(inside) && goes(t, p)
+                    })
+                    .collect()
+            })
+            .collect();
+        for i in marked.into_iter().flatten() {
+            removed[i] = true;
         }
     };
     // A later coincident face gives way to the earlier one inside its outline.
