@@ -509,7 +509,7 @@ fn main() {
         println!(
             "    phases of the last run: {tree_phases}; {} nodes part out whole pieces of the mesh's {} (found in {:.3} s), {} a piece by facing",
             tree.parted.by_piece,
-            pieces.iter().max().map_or(0, |&p| p + 1),
+            pbgi::components::piece_count(&pieces),
             pieces_s,
             tree.parted.by_facing
         );

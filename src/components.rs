@@ -49,6 +49,11 @@ pub fn triangle_components(positions: &[[Vec3; 3]]) -> Vec<u32> {
         .collect()
 }
 
+/// How many pieces [`triangle_components`] found: its numbers are dense from 0.
+pub fn piece_count(triangle_piece: &[u32]) -> usize {
+    triangle_piece.iter().max().map_or(0, |&p| p as usize + 1)
+}
+
 /// Each surfel's piece, from the piece of each triangle and the triangle each surfel
 /// lies on; None if a surfel names a triangle that is not there.
 pub fn surfel_pieces(triangle_piece: &[u32], surfel_triangle: &[u32]) -> Option<Vec<u32>> {
@@ -75,7 +80,9 @@ mod tests {
             [v(4.0, 4.0, 3.0), v(0.5, 1.0, 1.0), v(9.0, 9.0, 9.0)],
         ];
         assert_eq!(triangle_components(&tris), vec![0, 0, 1, 0, 1, 1]);
+        assert_eq!(piece_count(&triangle_components(&tris)), 2);
         assert!(triangle_components(&[]).is_empty());
+        assert_eq!(piece_count(&[]), 0);
         assert_eq!(surfel_pieces(&[0, 0, 1], &[2, 0, 1]), Some(vec![1, 0, 0]));
         assert_eq!(surfel_pieces(&[0, 0, 1], &[3]), None);
     }

@@ -388,9 +388,8 @@ pub fn surfelize(
         for &(face, other) in pairs {
             others_of.entry(face).or_default().push(other);
         }
-        let faces: Vec<(u32, Vec<u32>)> = others_of.into_iter().collect();
         let seen: &[bool] = removed;
-        let marked: Vec<Vec<usize>> = faces
+        let marked: Vec<Vec<usize>> = others_of
             .par_iter()
             .map(|(face, others)| {
                 let t = *face as usize;

@@ -134,8 +134,8 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// (`pbgi::microbuffer`), through which the lit room had shown. Before the tree parted the
 /// sheets from the room they stand in (`pbgi::parting`): 0.26–0.40 % and 0.16–0.27 %;
 /// facing out, the parting moved the 240² rooms 10–13 % up, as the two sheets alone leave
-/// gaps in their coverage that the light behind shows through (0.29–0.43 %
-/// and 0.17–0.28 % before a cluster's plane hid what lies beyond it however wide its tolerance; 0.32–0.45 %
+/// gaps in their coverage that the light behind shows through (0.29–0.43 % and 0.17–0.28 %
+/// before a cluster's plane hid what lies beyond it however wide its tolerance; 0.32–0.45 %
 /// and 0.19–0.29 % before faces meeting at a corner counted as side by side in a texel, not
 /// the wall's back as nested behind the side wall or floor it meets; 0.88–0.96 % before the
 /// microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the near

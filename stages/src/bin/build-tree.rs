@@ -135,14 +135,13 @@ fn body(args: Args) -> anyhow::Result<()> {
             .collect(),
     };
     let bytes = tree_archive::write(&out, &tree, &info, fingerprint, &text, &provenance, STAGE)?;
-    let piece_count = pieces.iter().max().map_or(0, |&p| p + 1);
     ui.summary(format!(
         "{} surfels, {} nodes ({} leaves, depth {}; the mesh's {} pieces: {} nodes part out those they hold whole, {} part a convex piece by facing) in {:.2} s ({:.1} M surfels/s), {:.1} bytes/surfel -> {} ({})",
         info.surfels,
         info.nodes,
         info.leaves,
         info.depth,
-        piece_count,
+        pbgi::components::piece_count(&pieces),
         tree.parted.by_piece,
         tree.parted.by_facing,
         build_s,
