@@ -177,7 +177,7 @@ fn gather_run(
 /// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128² (or the side
 /// `PBGI_FLICKER_SIZE` names), per-receiver, factorized and by default (factorized and
 /// interpolated), against path-traced frames of the same path length, at 1 spp and then
-/// at 4 and 16.
+/// at 4 and 16 (`PBGI_FLICKER_QUICK` set: the three at 1 spp alone, in about a minute).
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
@@ -214,6 +214,18 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
         let default = pbgi::render::RenderParams { spp: 1, ..Default::default() };
         let (f_alone, f_shared, f_default) = (frames(&alone), frames(&shared), frames(&default));
+        // PBGI_FLICKER_QUICK: the three modes at 1 spp alone, against one reference.
+        if std::env::var_os("PBGI_FLICKER_QUICK").is_some() {
+            println!(
+                "flicker of the indirect layer, Cornell box {size}², 10 frames, 1 spp: per-receiver {:.4}, factorized {:.4}, default {:.4}; against the per-receiver frames: factorized {:.4}, default {:.4}",
+                pbgi::metrics::flicker(&f_alone, &reference),
+                pbgi::metrics::flicker(&f_shared, &reference),
+                pbgi::metrics::flicker(&f_default, &reference),
+                pbgi::metrics::flicker(&f_shared, &f_alone),
+                pbgi::metrics::flicker(&f_default, &f_alone)
+            );
+            return;
+        }
         // Flicker against the parallax tolerance ε (the default is FactorParams's).
         let by_parallax: Vec<String> = [0.05f32, 0.1, 0.4]
             .iter()
