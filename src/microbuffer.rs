@@ -24,7 +24,7 @@
 //!
 //! Per texel, three layers: the nearest surface (radiance sum S₁ with exact coverage c₁
 //! and enlarged coverage o₁), the second-nearest (S₂, c₂, o₂), and the energy E_b and
-//! coverage c_b of all the rest. A splat joins the layer whose surface it lies on
+//! coverage c_b of all the rest (less what lies behind a far side's plane, below). A splat joins the layer whose surface it lies on
 //! (unless it lies beyond the second surface's plane, below); a splat in front of a
 //! layer pushes it back (the second, with what it leaves open of
 //! the rest, folds into the rest); a splat behind both adds to the rest, unless it is
@@ -53,6 +53,22 @@
 //! (median 0.921, from 0.914), but lost 0.4 % at R 32, σ 0.02 (0.923, from 0.927) and
 //! 0.7 % with 4 M surfels there (0.943, from 0.950); against the path tracer Sponza
 //! moved from 9.48 to 9.52 % per pixel.
+//!
+//! Beyond the plane of a second surface that is a far side (the back of a thin wall or
+//! of a solid), such a splat goes to a rest of its own, the hidden rest (E_h, c_h),
+//! which shows only through what the rest in front of that plane leaves open. Where a
+//! thin wall meets the side wall, the side wall's dark part fills what the sheets leave
+//! open of a texel, and its lit part, continuing beyond the wall, lies behind it; in one
+//! rest the two shared the open share by coverage, and most of what still leaked into
+//! the dark room came through those junction texels (`tests/extreme.rs`, sheets facing
+//! out: 0.19 % of the lit room's light by default, 0.124 % per receiver; 0.17 % and
+//! 0.085 % with the hidden rest; facing each other 0.174 and 0.116 %, 0.168 and
+//! 0.110 %). Sponza's atrium against the path tracer: 11.63 to 11.59 % (640×360, 4 spp;
+//! audit 0.921 to 0.920, median 0.933 to 0.928, its 90th percentile 1.070 to 1.058);
+//! the Cornell box unchanged (1.58 %, 1.44 % per receiver); 2 % more instructions
+//! (cachegrind, Cornell 96², 4 spp, factorized). For every plane, not only a far side's,
+//! the leak was as low, but the Cornell box came out darker (indirect mean ratio 0.9895
+//! against 0.9909, 1.46 % per receiver) for a little less on Sponza (11.54 %).
 //!
 //! Compositing front to back, a layer behind shows through the open share 1 − min(o, 1)
 //! of those in front as what it is suggests ([`Microbuffer::composite`]): a far side
@@ -255,11 +271,12 @@ impl Layout {
 }
 
 /// One texel's layers: the nearest surface (depth, radiance sum S₁ with exact coverage
-/// c₁, enlarged coverage o₁), the second-nearest (the same, 0 coverage: none yet), and
-/// the rest (energy E_b and coverage c_b). A splat reads and writes one cache line, and
+/// c₁, enlarged coverage o₁), the second-nearest (the same, 0 coverage: none yet), the
+/// rest (energy E_b and coverage c_b) and the hidden rest behind a far side's plane (E_h,
+/// c_h). A splat reads and writes one texel (80 bytes: two cache lines at most), and
 /// reads the planes of the texel's surfaces beside it.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(C, align(64))]
+#[repr(C, align(16))]
 pub struct Texel {
     pub depth: f32,
     pub coverage: f32,
@@ -271,9 +288,11 @@ pub struct Texel {
     pub radiance2: Rgb,
     pub behind: Rgb,
     pub behind_cover: f32,
+    pub hidden: Rgb,
+    pub hidden_cover: f32,
 }
 
-const _: () = assert!(std::mem::size_of::<Texel>() == 64);
+const _: () = assert!(std::mem::size_of::<Texel>() == 80);
 
 impl Texel {
     /// Nothing splatted: both layers at infinity, no light.
@@ -288,6 +307,8 @@ impl Texel {
         radiance2: Rgb::ZERO,
         behind: Rgb::ZERO,
         behind_cover: 0.0,
+        hidden: Rgb::ZERO,
+        hidden_cover: 0.0,
     };
 }
 
@@ -295,7 +316,7 @@ impl Texel {
 #[derive(Clone, Debug)]
 pub struct Microbuffer {
     pub res: usize,
-    /// Per texel, its layers ([`Texel`]), one cache line each.
+    /// Per texel, its layers ([`Texel`]).
     pub texels: Vec<Texel>,
     /// The nearest surface of each texel (its first splat's).
     front: Vec<SplatSurface>,
@@ -633,7 +654,8 @@ impl Microbuffer {
     /// - anything else takes what it covers of the open part first: side by side with
     ///   what is in front, as where a floor meets the wall in front of it.
     ///
-    /// The rest then fits in what is still open if it can ([`seen_share`]). But a texel
+    /// The rest then fits in what is still open if it can ([`seen_share`]), and the hidden
+    /// rest in what the rest leaves. But a texel
     /// inside its nearest surface's outline ([`Self::interior_fill`]) shows that surface
     /// alone: its open share is a gap between the surface's splats, filled as far as the
     /// neighbourhood's coverage falls short, and nothing behind shows through it.
@@ -643,7 +665,7 @@ impl Microbuffer {
         let (s1, c1) = (texel.radiance, texel.coverage);
         let o1 = texel.occlusion.min(1.0);
         if texel.occlusion < 1.0
-            && (texel.behind_cover > 0.0 || texel.occlusion2 > 0.0)
+            && (texel.behind_cover > 0.0 || texel.hidden_cover > 0.0 || texel.occlusion2 > 0.0)
             && let Some(fill) = self.interior_fill(t)
         {
             // Inside the surface's outline: the surface alone, its mean radiance over
@@ -652,16 +674,19 @@ impl Microbuffer {
             return ((s1 / c1) * covered, covered);
         }
         let (er, cr) = (texel.behind, texel.behind_cover);
+        let (eh, ch) = (texel.hidden, texel.hidden_cover);
         if texel.occlusion2 == 0.0 {
             let share = seen_share(o1, cr);
-            return (s1 + share * er, c1 + share * cr);
+            let share_h = seen_share(o1 + share * cr, ch);
+            return (s1 + share * er + share_h * eh, c1 + share * cr + share_h * ch);
         }
         let (s2, c2, o2) = (texel.radiance2, texel.coverage2, texel.occlusion2.min(1.0));
         // The share of the texel the second layer covers that the front left open.
         let seen2 = if self.second_is_nested(t) { (o2 - o1).clamp(0.0, 1.0 - o1) } else { o2.min(1.0 - o1) };
         let frac2 = seen2 / o2;
         let share = seen_share(o1 + seen2, cr);
-        (s1 + frac2 * s2 + share * er, c1 + frac2 * c2 + share * cr)
+        let share_h = seen_share(o1 + seen2 + share * cr, ch);
+        (s1 + frac2 * s2 + share * er + share_h * eh, c1 + frac2 * c2 + share * cr + share_h * ch)
     }
 
     /// Whether texel `t`'s second layer is a far side nested in its front's outline
@@ -767,8 +792,14 @@ impl Microbuffer {
         if z >= self.texels[t].depth && self.beyond_second(t, surface) {
             // Behind the second surface's plane: the nearest surface's plane continuing
             // behind a thin wall, or the floor behind a box, is not that surface seen
-            // again; it lies behind both, seen through what they leave open.
-            self.add_behind(t, a, l, surface);
+            // again; it lies behind both, seen through what they leave open. Behind a far
+            // side's plane (a wall's back), also behind what meets the wall in front of
+            // that plane: the hidden rest.
+            if is_far_side(&self.front2[t], self.texels[t].radiance2) {
+                self.add_hidden(t, a, l, surface);
+            } else {
+                self.add_behind(t, a, l, surface);
+            }
             return;
         }
         if same_surface(&self.front[t], surface) {
@@ -844,6 +875,17 @@ impl Microbuffer {
         if !is_far_side(surface, l) {
             self.texels[t].behind += a * l;
             self.texels[t].behind_cover += a;
+        }
+    }
+
+    /// Adds a splat beyond the plane of texel `t`'s second surface, a far side, to the
+    /// hidden rest, which shows only through what the rest in front of that plane leaves
+    /// open (module doc); a far side itself goes, as in [`Self::add_behind`].
+    #[inline]
+    fn add_hidden(&mut self, t: usize, a: f32, l: Rgb, surface: &SplatSurface) {
+        if !is_far_side(surface, l) {
+            self.texels[t].hidden += a * l;
+            self.texels[t].hidden_cover += a;
         }
     }
 
@@ -1357,6 +1399,47 @@ mod tests {
         mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &sheet);
         mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &floor(3.0));
         assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+    }
+
+    #[test]
+    fn what_continues_behind_a_walls_back_stays_behind_what_meets_the_wall() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        let t = 5 * 16 + 7;
+        let dir = l.direction[t];
+        let (u, _) = orthonormal_basis(dir);
+        let sub = |share: f32| share * l.texel_solid_angle;
+        let plane = |point: Vec3, normal: Vec3| SplatSurface { point, normal, tolerance: 0.01, disk_radius: 0.02 };
+        // A thin wall's near sheet (black, facing the receiver) over half the texel and
+        // its back just behind (turned away, black), meeting a side wall that runs along
+        // the view: dark on the receiver's side of the wall, lit beyond its back.
+        let near_sheet = plane(dir, -dir);
+        let back = plane(1.05 * dir, dir);
+        let dark_side = plane(0.98 * dir - 0.1 * u, u);
+        let lit_side = plane(2.0 * dir - 0.1 * u, u);
+        let splat_wall = |mb: &mut Microbuffer| {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            mb.splat_square(&l, dir, 1.0, sub(0.5), Rgb::ZERO, &near_sheet);
+            mb.splat_square(&l, dir, 1.05, sub(0.5), Rgb::ZERO, &back);
+        };
+        // At the junction the dark side wall fills what the sheets leave open, and what
+        // continues beyond the back's plane shows only through what it leaves (in one
+        // rest with it, a quarter of the texel's light came through: 0.25).
+        splat_wall(&mut mb);
+        mb.splat_square(&l, dir, 1.1, sub(0.5), Rgb::ZERO, &dark_side);
+        mb.splat_square(&l, dir, 2.0, sub(0.5), Rgb::ONE, &lit_side);
+        assert!(mb.texel_energy(t).x < 1e-4, "light through the junction: {}", mb.texel_energy(t).x);
+        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4, "{}", mb.texel_cover(t));
+        // At the wall's free edge nothing is in front of the back's plane there: what
+        // lies beyond shows through the open half.
+        splat_wall(&mut mb);
+        mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &lit_side);
+        assert!((mb.texel_energy(t).x - 0.5).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+        // Half of the open half filled: a quarter of what lies beyond shows.
+        splat_wall(&mut mb);
+        mb.splat_square(&l, dir, 1.1, sub(0.25), Rgb::ZERO, &dark_side);
+        mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &lit_side);
+        assert!((mb.texel_energy(t).x - 0.25).abs() < 1e-4, "{}", mb.texel_energy(t).x);
     }
 
     #[test]

@@ -186,9 +186,9 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
             eprintln!("thin wall, sheets {sheets} {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
             assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
             assert_eq!(direct, 0.0, "sheets {sheets}: direct light through the wall");
-            // About 25 % above the largest measured (1.91e-3), so that a change that lets
+            // About 25 % above the largest measured (1.72e-3), so that a change that lets
             // more through fails here rather than going unnoticed.
-            assert!(leak < 2.4e-3, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
+            assert!(leak < 2.15e-3, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
         }
     }
     // What a dark-room floor receiver gathers, beside ray casting, which finds it unlit:

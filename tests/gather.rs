@@ -230,12 +230,14 @@ fn writes_the_microbuffer_a_pixel_sees() {
     let layer = |name: &str| mb.channel(name).unwrap_or_else(|| panic!("no channel {name}"));
     let (front_g, front_c) = (layer("front.G"), layer("front_coverage.Y"));
     let (second_c, behind_c) = (layer("second_coverage.Y"), layer("behind_coverage.Y"));
-    for name in ["second.G", "second_depth.Z", "second_nested.Y", "behind.G"] {
+    let hidden_c = layer("hidden_coverage.Y");
+    for name in ["second.G", "second_depth.Z", "second_nested.Y", "behind.G", "hidden.G"] {
         assert!(layer(name).iter().all(|v| v.is_finite()), "{name}");
     }
     let g = mb.channel("G").unwrap();
-    let alone: Vec<usize> =
-        (0..g.len()).filter(|&i| second_c[i] == 0.0 && behind_c[i] == 0.0 && front_c[i] > 0.0).collect();
+    let alone: Vec<usize> = (0..g.len())
+        .filter(|&i| second_c[i] == 0.0 && behind_c[i] == 0.0 && hidden_c[i] == 0.0 && front_c[i] > 0.0)
+        .collect();
     assert!(!alone.is_empty() && alone.len() < g.len(), "{} of {} texels hold their front alone", alone.len(), g.len());
     for &i in &alone {
         assert!((g[i] - front_g[i]).abs() < 1e-6 && (cover[i] - front_c[i]).abs() < 1e-6, "texel {i}");

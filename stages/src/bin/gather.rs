@@ -523,8 +523,8 @@ fn write_microbuffer(
     let rad = rows(res, |t| mb.texel_energy(t));
     let cover = rows(res, |t| mb.texel_cover(t));
     // Each layer as kept before compositing (energies Σ coverage·radiance), to see why a
-    // texel holds what it does: a leak is light in `behind` or `second` that the layers
-    // in front leave open.
+    // texel holds what it does: a leak is light in `behind`, `hidden` or `second` that
+    // the layers in front leave open.
     let layers = |t: usize| &mb.texels[t];
     let finite = |d: f32| if d.is_finite() { d } else { 0.0 };
     let img = ChannelImage {
@@ -542,6 +542,8 @@ fn write_microbuffer(
             vec![("second_nested.Y".into(), rows(res, |t| f32::from(u8::from(mb.second_is_nested(t)))))],
             rgb_channels("behind", &rows(res, |t| layers(t).behind)),
             vec![("behind_coverage.Y".into(), rows(res, |t| layers(t).behind_cover))],
+            rgb_channels("hidden", &rows(res, |t| layers(t).hidden)),
+            vec![("hidden_coverage.Y".into(), rows(res, |t| layers(t).hidden_cover))],
         ]
         .concat(),
     };
