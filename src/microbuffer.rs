@@ -56,7 +56,9 @@
 //!
 //! Beyond the plane of a second surface that is a far side (the back of a thin wall or
 //! of a solid), such a splat goes to a rest of its own, the hidden rest (E_h, c_h),
-//! which shows only through what the rest in front of that plane leaves open. Where a
+//! which shows only through what the rest in front of that plane leaves open; so does a
+//! second surface that a far side it lies beyond displaces, as if the far side had come
+//! first (a factorized far field is splatted before the near wall). Where a
 //! thin wall meets the side wall, the side wall's dark part fills what the sheets leave
 //! open of a texel, and its lit part, continuing beyond the wall, lies behind it; in one
 //! rest the two shared the open share by coverage, and most of what still leaked into
@@ -753,10 +755,14 @@ impl Microbuffer {
     /// goes behind: keeping those on the second layer made the Cornell box darker.
     #[inline]
     fn beyond_second(&self, t: usize, s: &SplatSurface) -> bool {
-        if self.texels[t].occlusion2 == 0.0 {
-            return false;
-        }
-        let f = &self.front2[t];
+        self.texels[t].occlusion2 > 0.0 && self.beyond_plane(&self.front2[t], s)
+    }
+
+    /// Whether splat surface `s` lies beyond surface `f`'s plane, away from the receiver,
+    /// by more than both tolerances, with `f` not in the near field
+    /// ([`Self::beyond_second`]).
+    #[inline]
+    fn beyond_plane(&self, f: &SplatSurface, s: &SplatSurface) -> bool {
         let size_in_texels = f.disk_radius * self.res as f32;
         if 2.0 * f.point.length_squared() < size_in_texels * size_in_texels {
             return false;
@@ -910,6 +916,18 @@ impl Microbuffer {
             && beside(&self.front2[t], front, incoming)
         {
             return (x.radiance2, x.coverage2, x.occlusion2);
+        }
+        if incoming_far_side
+            && x.occlusion2 > 0.0
+            && !is_far_side(&self.front2[t], x.radiance2)
+            && self.beyond_plane(incoming, &self.front2[t])
+        {
+            // Displaced by a far side it lies beyond (the floor beyond a wall, splatted
+            // before the wall's back came): hidden by it, as had the back come first.
+            let x = &mut self.texels[t];
+            x.hidden += x.radiance2;
+            x.hidden_cover += x.coverage2;
+            return (Rgb::ZERO, 0.0, 0.0);
         }
         self.demote_second(t);
         (Rgb::ZERO, 0.0, 0.0)
@@ -1425,11 +1443,22 @@ mod tests {
         // At the junction the dark side wall fills what the sheets leave open, and what
         // continues beyond the back's plane shows only through what it leaves (in one
         // rest with it, a quarter of the texel's light came through: 0.25).
-        splat_wall(&mut mb);
-        mb.splat_square(&l, dir, 1.1, sub(0.5), Rgb::ZERO, &dark_side);
-        mb.splat_square(&l, dir, 2.0, sub(0.5), Rgb::ONE, &lit_side);
-        assert!(mb.texel_energy(t).x < 1e-4, "light through the junction: {}", mb.texel_energy(t).x);
-        assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4, "{}", mb.texel_cover(t));
+        // In any order of the wall's sheets after what lies beyond (a factorized far
+        // field comes first), the dark part coming last.
+        for order in [[0, 1, 2, 3], [3, 0, 1, 2], [3, 1, 0, 2], [0, 3, 1, 2], [2, 0, 1, 3]] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            for k in order {
+                match k {
+                    0 => mb.splat_square(&l, dir, 1.0, sub(0.5), Rgb::ZERO, &near_sheet),
+                    1 => mb.splat_square(&l, dir, 1.05, sub(0.5), Rgb::ZERO, &back),
+                    2 => mb.splat_square(&l, dir, 1.1, sub(0.5), Rgb::ZERO, &dark_side),
+                    _ => mb.splat_square(&l, dir, 2.0, sub(0.5), Rgb::ONE, &lit_side),
+                }
+            }
+            let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
+            assert!(e < 1e-4, "order {order:?}: light through the junction: {e}");
+            assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
+        }
         // At the wall's free edge nothing is in front of the back's plane there: what
         // lies beyond shows through the open half.
         splat_wall(&mut mb);
