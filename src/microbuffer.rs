@@ -72,6 +72,18 @@
 //! the leak was as low, but the Cornell box came out darker (indirect mean ratio 0.9895
 //! against 0.9909, 1.46 % per receiver) for a little less on Sponza (11.54 %).
 //!
+//! Which of two surfaces in a texel is the nearer is decided by their planes where one
+//! lies clearly beyond the other's (away from the receiver, by more than both
+//! tolerances, `Microbuffer::beyond_plane`), and only otherwise by the distances of
+//! their splats' centres: a large splat's centre can lie far to the side of where its
+//! surface crosses the texel, so that a wall splatted in wide squares came out farther
+//! than a lit cluster beyond it, which then lay in front. With the planes, the thin
+//! wall's leak (sheets facing out) fell from 0.166 to 0.119 % of the lit room's light
+//! by default and from 0.085 to 0.076 % per receiver (facing each other 0.168 to 0.165
+//! %, 0.110 to 0.107 %); the Cornell box's error from 1.58 to 1.57 % by default (1.44 to
+//! 1.43 % per receiver, indirect mean ratio 0.9909 to 0.9914); Sponza's stayed 11.60 %
+//! (audit 0.920, median 0.928).
+//!
 //! Compositing front to back, a layer behind shows through the open share 1 − min(o, 1)
 //! of those in front as what it is suggests ([`Microbuffer::composite`]): a far side
 //! turned away lies inside its near side's outline (it hides only where it reaches
@@ -815,7 +827,18 @@ impl Microbuffer {
             self.texels[t].depth = self.texels[t].depth.min(z);
             return;
         }
-        if z < self.texels[t].depth {
+        // Nearer by the planes where they decide (module doc), else by the distances; a
+        // front so placed may be farther than the layer it displaces: the depths are the
+        // layers' splat distances, not their order.
+        let front = self.front[t];
+        let nearer = if self.beyond_plane(&front, surface) {
+            false
+        } else if self.beyond_plane(surface, &front) {
+            true
+        } else {
+            z < self.texels[t].depth
+        };
+        if nearer {
             // A nearer surface: the old nearest becomes the second, and the old second,
             // with what it left open, joins the rest behind (or, beside both, stays in
             // the second layer).
@@ -1469,6 +1492,42 @@ mod tests {
         mb.splat_square(&l, dir, 1.1, sub(0.25), Rgb::ZERO, &dark_side);
         mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &lit_side);
         assert!((mb.texel_energy(t).x - 0.25).abs() < 1e-4, "{}", mb.texel_energy(t).x);
+    }
+
+    #[test]
+    fn a_surface_beyond_anothers_plane_lies_behind_it_whatever_its_centres_distance() {
+        let l = Layout::new(16);
+        let mut mb = Microbuffer::new(16);
+        let t = 5 * 16 + 7;
+        let dir = l.direction[t];
+        let (u, _) = orthonormal_basis(dir);
+        let sub = |share: f32| share * l.texel_solid_angle;
+        // A black wall across the line of sight at depth 0.5, splatted by a large item
+        // whose centre lies off to the side (1.3 away), over 80 % of the texel; and a lit
+        // item beyond the wall's plane, nearer by its centre (1.0): it shows only through
+        // the open 20 %, in either order. (By the centres' distances alone it was in
+        // front: all its light, 1.)
+        let wall = SplatSurface { point: 0.5 * dir + 1.2 * u, normal: -dir, tolerance: 0.05, disk_radius: 0.0 };
+        let beyond = SplatSurface { point: dir, normal: -dir, tolerance: 0.05, disk_radius: 0.0 };
+        for wall_first in [true, false] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            if wall_first {
+                mb.splat_square(&l, dir, 1.3, sub(0.8), Rgb::ZERO, &wall);
+            }
+            mb.splat_square(&l, dir, 1.0, sub(1.0), Rgb::ONE, &beyond);
+            if !wall_first {
+                mb.splat_square(&l, dir, 1.3, sub(0.8), Rgb::ZERO, &wall);
+            }
+            let e = mb.texel_energy(t).x;
+            assert!((e - 0.2).abs() < 1e-4, "wall first {wall_first}: {e}");
+        }
+        // Where neither lies clearly beyond the other's plane (the lit item within both
+        // tolerances of the wall's), the nearer centre is in front, as before.
+        let on_plane = SplatSurface { point: 0.5 * dir - 0.3 * u, normal: (u - dir).normalize(), ..beyond };
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        mb.splat_square(&l, dir, 1.3, sub(0.8), Rgb::ZERO, &wall);
+        mb.splat_square(&l, dir, 0.6, sub(1.0), Rgb::ONE, &on_plane);
+        assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
     }
 
     #[test]

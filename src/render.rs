@@ -759,6 +759,9 @@ pub fn irradiances(mb: &Microbuffer, layout: &Layout, truth: &[Rgb]) -> (Rgb, Rg
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AuditSample {
     pub pixel: (u32, u32),
+    /// The receiver: where the pixel's centre sees a surface, and its shading normal.
+    pub position: Vec3,
+    pub normal: Vec3,
     pub gathered: Rgb,
     pub ray_cast: Rgb,
 }
@@ -804,7 +807,7 @@ pub fn audit(
             progress.advance(1);
             let (mb, layout, truth) = found?;
             let (gathered, ray_cast) = irradiances(&mb, &layout, &truth);
-            Some(AuditSample { pixel: (x, y), gathered, ray_cast })
+            Some(AuditSample { pixel: (x, y), position: mb.origin(), normal: mb.normal(), gathered, ray_cast })
         })
         .collect()
 }

@@ -294,6 +294,11 @@ fn audit_checks_gathering_against_ray_casting_pixel_by_pixel_and_renders_nothing
             let c = rgb(&s[key]);
             assert!(c.len() == 3 && c.iter().all(|v| v.is_finite() && *v > 0.0), "{key} {c:?}");
         }
+        // Where the receiver is, to find where light goes missing or leaks: inside the
+        // scene's bounds, with a unit normal.
+        let (p, n) = (rgb(&s["position"]), rgb(&s["normal"]));
+        assert!(p.len() == 3 && p.iter().all(|v| v.is_finite() && v.abs() < 100.0), "position {p:?}");
+        assert!((n.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-4, "normal {n:?}");
     }
     // Two computations, not one value twice: they differ by the microbuffer's error, which
     // over the box is a few per cent (measured: 0.959 in all).

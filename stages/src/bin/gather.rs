@@ -297,7 +297,8 @@ fn gather_parameters(params: &RenderParams) -> serde_json::Value {
 }
 
 /// `--audit N`: gathering against ray casting at N×N pixel centres of one shot, summed
-/// up on stdout and pixel by pixel in SHOT.audit.json.
+/// up on stdout and pixel by pixel in SHOT.audit.json (each pixel's receiver position
+/// and normal, and the two irradiances).
 fn write_audit(
     refs: &SceneRefs<'_>,
     camera: &Camera,
@@ -356,7 +357,8 @@ fn write_audit(
         "seconds": seconds,
         "threads": rayon::current_num_threads(),
         "samples": samples.iter().map(|s| json!({
-            "pixel": [s.pixel.0, s.pixel.1], "gathered": rgb(s.gathered), "ray_cast": rgb(s.ray_cast),
+            "pixel": [s.pixel.0, s.pixel.1], "position": rgb(s.position), "normal": rgb(s.normal),
+            "gathered": rgb(s.gathered), "ray_cast": rgb(s.ray_cast),
         })).collect::<Vec<_>>(),
     });
     let path = out.join(format!("{shot}.audit.json"));
