@@ -16,7 +16,13 @@
 //!    within 5°) use the exact cosine law A·max(0, a·ω) and their mean radiance instead
 //!    of the SH, whose 3-band error is largest exactly where walls meet.
 //! 4. **Leaves** too large to be clusters splat their surfels one by one: back-facing
-//!    disks are culled; a disk of solid angle πr²|cosθ|/d² above the near-field
+//!    disks are black but occlude, but for those whose plane passes within a radius of
+//!    the receiver with their centre less than a radius over its horizon (a coplanar
+//!    neighbour, the other face of a convex edge): culled. (Culling every back face
+//!    whose plane passes that near let a lit room show through a thin wall seen from
+//!    behind to the receivers at its foot: sheets facing each other, 0.107 % of the lit
+//!    room's light per receiver, 0.094 % culling only these; Sponza unchanged, 11.59 %.)
+//!    A disk of solid angle πr²|cosθ|/d² above the near-field
 //!    threshold (or closer than two radii) is rasterised exactly, ray–disk per texel;
 //!    the others are squares of their solid angle (Christensen's "mid field").
 //!
@@ -416,8 +422,10 @@ pub(crate) fn splat_surfel(
     // A back face whose plane passes within one radius of the receiver is its own
     // surface (a coplanar neighbour, up to rounding) or the other face of a convex edge
     // it sits at, whose disk pokes past the edge into the receiver's hemisphere where the
-    // real surface is not: it must not occlude.
-    if signed < 0.0 && facing < r {
+    // real surface is not: it must not occlude. Unless its centre stands a radius or
+    // more over the receiver's horizon: then the receiver is at its foot (a thin wall
+    // seen from behind, standing on the floor the receiver is on), and it does occlude.
+    if signed < 0.0 && facing < r && v.dot(mb.normal()) < r {
         return;
     }
     let inv_d = 1.0 / d2.sqrt();
@@ -693,6 +701,32 @@ mod tests {
             }
         }
         assert_eq!(leaves as usize, view.position.len());
+    }
+
+    #[test]
+    fn a_wall_turned_away_hides_what_lies_beyond_it_from_a_receiver_at_its_foot() {
+        // A receiver on the floor 1 cm from a wall seen from behind (one surfel radius is
+        // 2.8 cm), and a lit wall beyond it. The near wall's plane passes within a radius
+        // of the receiver, as a coplanar neighbour's or a convex edge's does; but most of
+        // it stands over the receiver's horizon, and hides the lit wall.
+        let mut lit = (SurfelColumns::default(), Vec::new());
+        plane_cloud(Vec3::new(-0.5, 0.0, 0.5), Vec3::Y, Vec3::Z, 0.5, 0.05, false, Rgb::ONE, &mut lit);
+        let params = GatherParams::default();
+        let (open, _) = receiver_irradiance(&lit, Vec3::ZERO, Vec3::Z, &params);
+        let mut walled = lit.clone();
+        plane_cloud(Vec3::new(-0.01, 0.0, 0.5), Vec3::Z, Vec3::Y, 0.5, 0.05, false, Rgb::ONE, &mut walled);
+        let (hidden, _) = receiver_irradiance(&walled, Vec3::ZERO, Vec3::Z, &params);
+        let mut facing = lit.clone();
+        plane_cloud(Vec3::new(-0.01, 0.0, 0.5), Vec3::Y, Vec3::Z, 0.5, 0.05, false, Rgb::ZERO, &mut facing);
+        let (hidden_by_front, _) = receiver_irradiance(&facing, Vec3::ZERO, Vec3::Z, &params);
+        assert!(open.irradiance.x > 0.1, "the lit wall is seen: {}", open.irradiance.x);
+        // Measured: 0.39 of the open irradiance comes through, through the strip less
+        // than a radius over the horizon, still culled (all of it, when every disk was
+        // culled as a coplanar neighbour's). Culling only what stands less than a tenth
+        // of a radius over it let 0.18 through here, but Sponza's atrium lost 1.5 % of its
+        // light (audit 0.906 against 0.920). The same wall facing the receiver: 0.036.
+        let (e, e_front) = (hidden.irradiance.x / open.irradiance.x, hidden_by_front.irradiance.x / open.irradiance.x);
+        assert!(e < 0.5 && e_front < 0.05, "through the wall turned away {e}, facing {e_front}");
     }
 
     #[test]
