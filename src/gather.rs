@@ -21,7 +21,7 @@
 //!    neighbour, the other face of a convex edge): culled. (Culling every back face
 //!    whose plane passes that near let a lit room show through a thin wall seen from
 //!    behind to the receivers at its foot: sheets facing each other, 0.107 % of the lit
-//!    room's light per receiver, 0.094 % culling only these; Sponza unchanged, 11.59 %.)
+//!    room's light per receiver, 0.094 % culling only these; Sponza unchanged, 11.59–11.60 %.)
 //!    A disk of solid angle πr²|cosθ|/d² above the near-field
 //!    threshold (or closer than two radii) is rasterised exactly, ray–disk per texel;
 //!    the others are squares of their solid angle (Christensen's "mid field").
@@ -425,6 +425,7 @@ pub(crate) fn splat_surfel(
     // real surface is not: it must not occlude. Unless its centre stands a radius or
     // more over the receiver's horizon: then the receiver is at its foot (a thin wall
     // seen from behind, standing on the floor the receiver is on), and it does occlude.
+    // (In a cluster's shared far field, the horizon is that of the buffer's half.)
     if signed < 0.0 && facing < r && v.dot(mb.normal()) < r {
         return;
     }

@@ -24,16 +24,17 @@
 //!
 //! Per texel, three layers: the nearest surface (radiance sum S₁ with exact coverage c₁
 //! and enlarged coverage o₁), the second-nearest (S₂, c₂, o₂), and the energy E_b and
-//! coverage c_b of all the rest (less what lies behind a far side's plane, below). A splat joins the layer whose surface it lies on
-//! (unless it lies beyond the second surface's plane, below); a splat in front of a
-//! layer pushes it back (the second, with what it leaves open of
-//! the rest, folds into the rest); a splat behind both adds to the rest, unless it is
-//! a far side (turned away and black), which lies inside its solid's outline and hides
-//! nothing there that the near side does not (nor does a far side folded back). Two layers,
-//! not one: a closed object's far side (black where it is turned away) must hide what
-//! lies beyond the gaps its near side leaves (a box's sides, a wall one surfel thick);
-//! with one layer, 0.9 % of a lit room showed through such a wall (0.3–0.5 % now) and
-//! Sponza's atrium came out 14 % off per pixel (9.5 % now).
+//! coverage c_b of all the rest (less what lies behind a far side's plane, below). A
+//! splat joins the layer whose surface it lies on (unless it lies beyond the second
+//! surface's plane, below); a splat in front of a layer pushes it back (the second,
+//! with what it leaves open of the rest, folds into the rest); a splat behind both adds
+//! to the rest, unless it is a far side (turned away and black), which lies inside its
+//! solid's outline and hides nothing there that the near side does not (nor does a far
+//! side folded back). Two layers, not one: a closed object's far side (black where it
+//! is turned away) must hide what lies beyond the gaps its near side leaves (a box's
+//! sides, a wall one surfel thick); with one layer, 0.9 % of a lit room showed through
+//! such a wall (0.3–0.5 % now) and Sponza's atrium came out 14 % off per pixel (9.5 %
+//! now).
 //!
 //! A splat beyond the second surface's plane (on the far side from the receiver, by
 //! more than both tolerances) goes to the rest, even when it lies on the nearest
@@ -58,19 +59,19 @@
 //! of a solid), such a splat goes to a rest of its own, the hidden rest (E_h, c_h),
 //! which shows only through what the rest in front of that plane leaves open; so does a
 //! second surface that a far side it lies beyond displaces, as if the far side had come
-//! first (a factorized far field is splatted before the near wall). Where a
-//! thin wall meets the side wall, the side wall's dark part fills what the sheets leave
-//! open of a texel, and its lit part, continuing beyond the wall, lies behind it; in one
-//! rest the two shared the open share by coverage, and most of what still leaked into
-//! the dark room came through those junction texels (`tests/extreme.rs`, sheets facing
-//! out: 0.19 % of the lit room's light by default, 0.124 % per receiver; 0.17 % and
-//! 0.085 % with the hidden rest; facing each other 0.174 and 0.116 %, 0.168 and
-//! 0.110 %). Sponza's atrium against the path tracer: 11.63 to 11.59 % (640×360, 4 spp;
-//! audit 0.921 to 0.920, median 0.933 to 0.928, its 90th percentile 1.070 to 1.058);
-//! the Cornell box unchanged (1.58 %, 1.44 % per receiver); 2 % more instructions
-//! (cachegrind, Cornell 96², 4 spp, factorized). For every plane, not only a far side's,
-//! the leak was as low, but the Cornell box came out darker (indirect mean ratio 0.9895
-//! against 0.9909, 1.46 % per receiver) for a little less on Sponza (11.54 %).
+//! first (a factorized far field is splatted before the near wall). Where a thin wall
+//! meets the side wall, the side wall's dark part fills what the sheets leave open of a
+//! texel, and its lit part, continuing beyond the wall, lies behind it; in one rest the
+//! two shared the open share by coverage, and most of what still leaked into the dark
+//! room came through those junction texels (`tests/extreme.rs`, sheets facing out: 0.19
+//! % of the lit room's light by default, 0.124 % per receiver; 0.17 % and 0.085 % with
+//! the hidden rest; facing each other 0.174 and 0.116 %, 0.168 and 0.110 %). Sponza's
+//! atrium against the path tracer: 11.63 to 11.59–11.60 % (640×360, 4 spp; audit 0.921
+//! to 0.920, median 0.933 to 0.928, its 90th percentile 1.070 to 1.058); the Cornell
+//! box unchanged (1.58 %, 1.44 % per receiver); 2 % more instructions (cachegrind,
+//! Cornell 96², 4 spp, factorized). For every plane, not only a far side's, the leak
+//! was as low, but the Cornell box came out darker (indirect mean ratio 0.9895 against
+//! 0.9909, 1.46 % per receiver) for a little less on Sponza (11.54 %).
 //!
 //! Which of two surfaces in a texel is the nearer is decided by their planes where one
 //! lies clearly beyond the other's (away from the receiver, by more than both
@@ -669,8 +670,8 @@ impl Microbuffer {
     ///   what is in front, as where a floor meets the wall in front of it.
     ///
     /// The rest then fits in what is still open if it can ([`seen_share`]), and the hidden
-    /// rest in what the rest leaves. But a texel
-    /// inside its nearest surface's outline ([`Self::interior_fill`]) shows that surface
+    /// rest in what the rest leaves. But a texel inside its nearest surface's outline
+    /// ([`Self::interior_fill`]) shows that surface
     /// alone: its open share is a gap between the surface's splats, filled as far as the
     /// neighbourhood's coverage falls short, and nothing behind shows through it.
     #[inline]
@@ -807,7 +808,7 @@ impl Microbuffer {
             self.set_front(t, a, o, l, z, surface);
             return;
         }
-        if z >= self.texels[t].depth && self.beyond_second(t, surface) {
+        if (z >= self.texels[t].depth || self.beyond_plane(&self.front[t], surface)) && self.beyond_second(t, surface) {
             // Behind the second surface's plane: the nearest surface's plane continuing
             // behind a thin wall, or the floor behind a box, is not that surface seen
             // again; it lies behind both, seen through what they leave open. Behind a far
@@ -1481,6 +1482,21 @@ mod tests {
             let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
             assert!(e < 1e-4, "order {order:?}: light through the junction: {e}");
             assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
+        }
+        // The near sheet splatted by an item whose centre lies off to the side (1.3 away,
+        // so that the back's splat, 1.05, is nearer by distance and the sheet is the front
+        // by the planes), and the lit part beyond at any distance of its centre: hidden,
+        // whether that distance puts it beyond the front's (2.0), between the two layers'
+        // (1.2) or before both (1.0).
+        let near_aside = plane(dir + 0.8 * u, -dir);
+        for lit_distance in [2.0, 1.2, 1.0] {
+            mb.reset(Vec3::ZERO, Vec3::Z);
+            mb.splat_square(&l, dir, 1.05, sub(0.5), Rgb::ZERO, &back);
+            mb.splat_square(&l, dir, 1.3, sub(0.5), Rgb::ZERO, &near_aside);
+            mb.splat_square(&l, dir, 1.35, sub(0.5), Rgb::ZERO, &dark_side);
+            mb.splat_square(&l, dir, lit_distance, sub(0.5), Rgb::ONE, &lit_side);
+            let e = mb.texel_energy(t).x;
+            assert!(e < 1e-4, "lit part at {lit_distance}: light through the junction: {e}");
         }
         // At the wall's free edge nothing is in front of the back's plane there: what
         // lies beyond shows through the open half.

@@ -132,9 +132,9 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// leaks 0.094–0.154 % with the sheets facing each other and 0.076–0.119 % facing out
 /// (measured); 0.107–0.165 % facing each other before a back face occluded the
 /// receivers standing at its foot (`pbgi::gather`); 0.110–0.168 % and 0.085–0.166 %
-/// before the nearer of two surfaces in a texel went by their planes where those decide
-/// and what lies beyond a wall's back went to a rest of its own behind what meets the
-/// wall; 0.12–0.17 % and 0.12–0.19 % before that; 0.12–0.18 % and 0.19–0.26 % before
+/// before the nearer of two surfaces in a texel went by their planes where those decide;
+/// 0.12–0.17 % and 0.12–0.19 % before what lies beyond a wall's back went to a rest of
+/// its own behind what meets the wall; 0.12–0.18 % and 0.19–0.26 % before
 /// the gaps between a surface's splats inside its outline closed (`pbgi::microbuffer`),
 /// through which the lit room had shown. Before the tree parted the sheets from the
 /// room they stand in (`pbgi::parting`): 0.26–0.40 % and 0.16–0.27 %; facing out, the
