@@ -45,7 +45,8 @@
 //! (4 % now), and the dark room beyond a thin wall got 0.38–0.49 % of the lit room's
 //! light (0.32–0.46 % now, `tests/extreme.rs`). Not behind a second surface in the near
 //! field (a disk's splat larger than a texel), whose plane is a poor stand-in for its
-//! outline; nor for a splat nearer than the front, or a receiver on the second's plane.
+//! outline; nor for a splat nearer than the front (by the planes where they decide),
+//! unless it lies on the front's own plane, or a receiver on the second's plane.
 //! It needs the second surface to have arrived first: traversal goes near to far, so
 //! the wall usually comes before the floor beyond it, but not always (nor does a
 //! factorized far field, splatted apart). The Cornell box's error stayed 1.83 % (1.72 %
@@ -808,7 +809,11 @@ impl Microbuffer {
             self.set_front(t, a, o, l, z, surface);
             return;
         }
-        if (z >= self.texels[t].depth || self.beyond_plane(&self.front[t], surface)) && self.beyond_second(t, surface) {
+        if (z >= self.texels[t].depth
+            || self.beyond_plane(&self.front[t], surface)
+            || same_surface(&self.front[t], surface))
+            && self.beyond_second(t, surface)
+        {
             // Behind the second surface's plane: the nearest surface's plane continuing
             // behind a thin wall, or the floor behind a box, is not that surface seen
             // again; it lies behind both, seen through what they leave open. Behind a far
@@ -1487,16 +1492,17 @@ mod tests {
         // so that the back's splat, 1.05, is nearer by distance and the sheet is the front
         // by the planes), and the lit part beyond at any distance of its centre: hidden,
         // whether that distance puts it beyond the front's (2.0), between the two layers'
-        // (1.2) or before both (1.0).
+        // (1.2) or before both (1.0). And with the dark side wall the front by distance
+        // (1.1): the lit part, on its plane, is not more of it but beyond the back.
         let near_aside = plane(dir + 0.8 * u, -dir);
-        for lit_distance in [2.0, 1.2, 1.0] {
+        for (dark_distance, lit_distance) in [(1.35, 2.0), (1.35, 1.2), (1.35, 1.0), (1.1, 1.0)] {
             mb.reset(Vec3::ZERO, Vec3::Z);
             mb.splat_square(&l, dir, 1.05, sub(0.5), Rgb::ZERO, &back);
             mb.splat_square(&l, dir, 1.3, sub(0.5), Rgb::ZERO, &near_aside);
-            mb.splat_square(&l, dir, 1.35, sub(0.5), Rgb::ZERO, &dark_side);
+            mb.splat_square(&l, dir, dark_distance, sub(0.5), Rgb::ZERO, &dark_side);
             mb.splat_square(&l, dir, lit_distance, sub(0.5), Rgb::ONE, &lit_side);
             let e = mb.texel_energy(t).x;
-            assert!(e < 1e-4, "lit part at {lit_distance}: light through the junction: {e}");
+            assert!(e < 1e-4, "dark side at {dark_distance}, lit part at {lit_distance}: {e} through the junction");
         }
         // At the wall's free edge nothing is in front of the back's plane there: what
         // lies beyond shows through the open half.
