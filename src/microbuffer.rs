@@ -848,15 +848,14 @@ impl Microbuffer {
             // A nearer surface: the old nearest becomes the second, and the old second,
             // with what it left open, joins the rest behind (or, beside both, stays in
             // the second layer).
-            let old_front = self.front[t];
-            let old_far_side = is_far_side(&old_front, self.texels[t].radiance);
-            let (ks, kc, ko) = self.take_second(t, surface, &old_front, old_far_side);
+            let old_far_side = is_far_side(&front, self.texels[t].radiance);
+            let (ks, kc, ko) = self.take_second(t, surface, &front, old_far_side);
             let x = &mut self.texels[t];
             x.depth2 = x.depth;
             x.radiance2 = x.radiance + ks;
             x.coverage2 = x.coverage + kc;
             x.occlusion2 = x.occlusion + ko;
-            self.front2[t] = old_front;
+            self.front2[t] = front;
             self.set_front(t, a, o, l, z, surface);
             return;
         }
@@ -868,12 +867,11 @@ impl Microbuffer {
         } else if same_surface(&self.front2[t], surface) {
             self.join_second(t, a, o, l, z);
         } else if z < self.texels[t].depth2 {
-            let front = self.front[t];
             let (ks, kc, ko) = self.take_second(t, &front, surface, is_far_side(surface, l));
             self.set_second(t, a, o, l, z, surface);
             let x = &mut self.texels[t];
             (x.radiance2, x.coverage2, x.occlusion2) = (x.radiance2 + ks, x.coverage2 + kc, x.occlusion2 + ko);
-        } else if beside(surface, &self.front[t], &self.front2[t])
+        } else if beside(surface, &front, &self.front2[t])
             && is_far_side(surface, l) == is_far_side(&self.front2[t], self.texels[t].radiance2)
         {
             // Farther than both, yet neither can hide it: it lies beside them (a third
