@@ -1109,6 +1109,21 @@ impl Microbuffer {
 mod tests {
     use super::*;
 
+    /// The setting of the layering tests: an R 16 buffer and the centre direction of one
+    /// texel off the axis, so that splats under a texel stay in it.
+    fn one_texel() -> (Layout, Microbuffer, usize, Vec3) {
+        let (l, mb) = (Layout::new(16), Microbuffer::new(16));
+        let t = 5 * 16 + 7;
+        let dir = l.direction[t];
+        (l, mb, t, dir)
+    }
+
+    /// A splat surface of the layering tests: a disk of radius 0.02 on the plane through
+    /// `point` across `normal`.
+    fn plane(point: Vec3, normal: Vec3) -> SplatSurface {
+        SplatSurface { point, normal, tolerance: 0.01, disk_radius: 0.02 }
+    }
+
     #[test]
     fn the_map_round_trips_and_stays_on_the_hemisphere() {
         for j in 0..40 {
@@ -1248,13 +1263,9 @@ mod tests {
 
     #[test]
     fn a_far_side_hides_what_its_near_sides_gaps_show_and_silhouettes_keep_both() {
-        let l = Layout::new(16);
-        let mut mb = Microbuffer::new(16);
-        // A texel's centre direction, so that splats under a texel stay in it.
-        let t = 5 * 16 + 7;
-        let dir = l.direction[t];
-        let facing = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
-        let away = |d: f32| SplatSurface { point: dir * d, normal: dir, tolerance: 0.01, disk_radius: 0.02 };
+        let (l, mut mb, t, dir) = one_texel();
+        let facing = |d: f32| plane(dir * d, -dir);
+        let away = |d: f32| plane(dir * d, dir);
         let sub = |share: f32| share * l.texel_solid_angle;
         // A dark near face with a 20 % gap, the box's far side (turned away, black) behind
         // it, and a lit wall beyond: the far side fills the gap.
@@ -1309,13 +1320,9 @@ mod tests {
 
     #[test]
     fn surfaces_meeting_at_a_corner_lie_side_by_side_not_one_behind_another() {
-        let l = Layout::new(16);
-        let mut mb = Microbuffer::new(16);
-        let t = 5 * 16 + 7;
-        let dir = l.direction[t];
+        let (l, mut mb, t, dir) = one_texel();
         let (u, w) = orthonormal_basis(dir);
         let sub = |share: f32| share * l.texel_solid_angle;
-        let plane = |point: Vec3, normal: Vec3| SplatSurface { point, normal, tolerance: 0.01, disk_radius: 0.02 };
         // A side wall along the view (plane u = −0.1, facing the receiver) over half the
         // texel, a thin wall's back (turned away, black) meeting it at the corner over the
         // other half, and the lit room beyond the wall: the two close the texel.
@@ -1369,15 +1376,12 @@ mod tests {
 
     #[test]
     fn a_surface_continuing_behind_what_stands_on_it_is_hidden_there() {
-        let l = Layout::new(16);
-        let mut mb = Microbuffer::new(16);
-        let t = 5 * 16 + 7;
-        let dir = l.direction[t];
+        let (l, mut mb, t, dir) = one_texel();
         // A floor seen edge-on along the texel (its plane holds the line of sight), and
         // a black wall standing on it 1.5 away, facing the receiver.
         let floor_normal = dir.cross(Vec3::X).normalize();
-        let floor = |d: f32| SplatSurface { point: dir * d, normal: floor_normal, tolerance: 0.01, disk_radius: 0.02 };
-        let wall = SplatSurface { point: dir * 1.5, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
+        let floor = |d: f32| plane(dir * d, floor_normal);
+        let wall = plane(dir * 1.5, -dir);
         let sub = |share: f32| share * l.texel_solid_angle;
         // The dark near floor over 30 % of the texel, the wall over half, and the lit
         // floor beyond the wall over all of it: it shows only through the open 20 %,
@@ -1405,7 +1409,7 @@ mod tests {
         // A second surface in the near field (tolerance 0.01: a disk of radius 0.02,
         // which 0.05 away would span several texels): its plane is no stand-in for its
         // outline, and the floor beyond joins the near floor as before.
-        let close = SplatSurface { point: dir * 0.05, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
+        let close = plane(dir * 0.05, -dir);
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 0.03, sub(0.3), Rgb::ZERO, &floor(0.03));
         mb.splat_square(&l, dir, 0.05, sub(0.5), Rgb::ZERO, &close);
@@ -1425,7 +1429,7 @@ mod tests {
         mb.reset(Vec3::ZERO, Vec3::Z);
         mb.splat_square(&l, dir, 1.0, sub(0.3), Rgb::ZERO, &floor(1.0));
         mb.splat_square(&l, dir, 1.5, sub(0.5), Rgb::ZERO, &wall);
-        let past = SplatSurface { point: dir * 2.0, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
+        let past = plane(dir * 2.0, -dir);
         mb.splat_square(&l, dir, 0.5, sub(1.0), Rgb::ONE, &past);
         assert!((mb.texel_energy(t).x - 1.0).abs() < 1e-4, "{}", mb.texel_energy(t).x);
         // A receiver within tolerance of the second surface's plane (a sheet seen
@@ -1448,13 +1452,9 @@ mod tests {
 
     #[test]
     fn what_continues_behind_a_walls_back_stays_behind_what_meets_the_wall() {
-        let l = Layout::new(16);
-        let mut mb = Microbuffer::new(16);
-        let t = 5 * 16 + 7;
-        let dir = l.direction[t];
+        let (l, mut mb, t, dir) = one_texel();
         let (u, _) = orthonormal_basis(dir);
         let sub = |share: f32| share * l.texel_solid_angle;
-        let plane = |point: Vec3, normal: Vec3| SplatSurface { point, normal, tolerance: 0.01, disk_radius: 0.02 };
         // A thin wall's near sheet (black, facing the receiver) over half the texel and
         // its back just behind (turned away, black), meeting a side wall that runs along
         // the view: dark on the receiver's side of the wall, lit beyond its back.
@@ -1516,10 +1516,7 @@ mod tests {
 
     #[test]
     fn a_surface_beyond_anothers_plane_lies_behind_it_whatever_its_centres_distance() {
-        let l = Layout::new(16);
-        let mut mb = Microbuffer::new(16);
-        let t = 5 * 16 + 7;
-        let dir = l.direction[t];
+        let (l, mut mb, t, dir) = one_texel();
         let (u, _) = orthonormal_basis(dir);
         let sub = |share: f32| share * l.texel_solid_angle;
         // A black wall across the line of sight at depth 0.5, splatted by a large item
@@ -1559,10 +1556,8 @@ mod tests {
         // A wall of radiance 0.5 facing the receiver, 1 away along the centre texel's
         // direction, and a lit room (radiance 1) beyond it at 3.
         let on_plane = |dir: Vec3, d: f32| dir * (d / dir.dot(centre));
-        let wall =
-            |dir: Vec3| SplatSurface { point: on_plane(dir, 1.0), normal: -centre, tolerance: 0.01, disk_radius: 0.02 };
-        let room =
-            |dir: Vec3| SplatSurface { point: on_plane(dir, 3.0), normal: -centre, tolerance: 0.01, disk_radius: 0.02 };
+        let wall = |dir: Vec3| plane(on_plane(dir, 1.0), -centre);
+        let room = |dir: Vec3| plane(on_plane(dir, 3.0), -centre);
         let sub = |share: f32| share * l.texel_solid_angle;
         // The wall over a 3×3 block of texels, each with a gap (its splats cover 80 % of
         // each texel, 40 % of the centre's), and the room over the texels and around them.
@@ -1626,7 +1621,7 @@ mod tests {
         let dir = Vec3::new(0.1, 0.2, 1.0).normalize();
         // A splat within a texel: coverage and occlusion are its solid angle, in texels.
         let omega = 0.3 * l.texel_solid_angle;
-        let on = |d: f32| SplatSurface { point: dir * d, normal: -dir, tolerance: 0.01, disk_radius: 0.02 };
+        let on = |d: f32| plane(dir * d, -dir);
         mb.splat_square(&l, dir, 1.0, omega, Rgb::ONE, &on(1.0));
         let cov: f32 = mb.texels.iter().map(|x| x.coverage).sum();
         assert!((cov - 0.3).abs() < 1e-5, "{cov}");
