@@ -21,10 +21,10 @@
 //!    neighbour, the other face of a convex edge): culled. (Culling every back face
 //!    whose plane passes that near let a lit room show through a thin wall seen from
 //!    behind to the receivers at its foot: sheets facing each other, 0.107 % of the lit
-//!    room's light per receiver, 0.094 % culling only these; Sponza unchanged, 11.59–11.60 %.)
-//!    A disk of solid angle πr²|cosθ|/d² above the near-field
-//!    threshold (or closer than two radii) is rasterised exactly, ray–disk per texel;
-//!    the others are squares of their solid angle (Christensen's "mid field").
+//!    room's light per receiver, 0.094 % culling only these; Sponza unchanged,
+//!    11.59–11.60 %.) A disk of solid angle πr²|cosθ|/d² above the near-field threshold
+//!    (or closer than two radii) is rasterised exactly, ray–disk per texel; the others
+//!    are squares of their solid angle (Christensen's "mid field").
 //!
 //! The microbuffer ([`crate::microbuffer`]) then gives the irradiance E and the open
 //! fraction (ambient occlusion). Emission is not in the tree (emitters carry it apart),

@@ -16,12 +16,12 @@
 //!   group is an octree of its own below it. So a box standing on a floor, or a wall's
 //!   sheet, stays out of the floor's clusters wherever a node holds it whole, and the
 //!   microbuffer's plane rules can put what lies behind it behind it (groups small
-//!   enough to share a leaf still do). A piece that reaches past the node (a room's shell, a floor under
-//!   everything) is not parted out where a node holds only a share of it: on Sponza,
-//!   parting every node's pieces, whole or not (68 nodes), moved the error against the
-//!   path tracer from 11.72 to 11.93 %; parting out whole pieces only (33 nodes) keeps
-//!   11.74 %. A node of more than eight pieces splits in space first (eight is what one
-//!   octal digit holds), and its octants decide again.
+//!   enough to share a leaf still do). A piece that reaches past the node (a room's
+//!   shell, a floor under everything) is not parted out where a node holds only a share
+//!   of it: on Sponza, parting every node's pieces, whole or not (68 nodes), moved the
+//!   error against the path tracer from 11.72 to 11.93 %; parting out whole pieces only
+//!   (33 nodes) keeps 11.74 %. A node of more than eight pieces splits in space first
+//!   (eight is what one octal digit holds), and its octants decide again.
 //! - **Facings** within one piece: the six signed axes, by each normal's dominant
 //!   component. Facing f of a node has mean normal m_f, and lies *behind* g where every
 //!   surfel of f is behind the plane through g's frontmost surfel, or within the
