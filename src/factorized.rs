@@ -43,11 +43,22 @@
 //! the usual depth test, and the buffer is integrated with the receiver's cosine. The
 //! price of sharing: the far field is seen from c, not from the receiver, so each far
 //! splat's direction is off by up to ε radians and its solid angle by up to about 2ε
-//! (the receiver is nearer or farther by up to ρ). The import corrects the solid angle
-//! of what a texel only partly covers (outlines, small items) to first order, by
-//! (t/(t − δ))² with t the texel's depth from c and δ the receiver's offset along the
-//! direction; looking texels up where the receiver sees them instead (the direction
-//! error) was tried and flickered more, texels jumping whole. ε is the one setting
+//! (the receiver is nearer or farther by up to ρ). Uncorrected, that is a ramp of
+//! error across every cluster, which shows as blocks and moves from frame to frame.
+//! The import corrects it to first order with each shared texel's parallax gradient
+//! ([`SphereBuffer::finish`], after Ward and Heckbert's translational irradiance
+//! gradients): what the receiver at c + δ sees in direction ω is what c sees at
+//! ω + δ⊥/s, s the depth there, so each texel's light changes by its energy gradient
+//! over the map, over the nearer depth at each texel edge, dotted with δ. Cornell box
+//! (512², 4 spp, against a 4096-spp reference): 1.58 % → 1.48 % mean relative error
+//! factorized (1.43 % per receiver), 1.57 % → 1.48 % by default; flicker of the 10-frame
+//! pan at 1 spp 0.0427 → 0.0418 factorized and 0.0422 → 0.0415 by default (0.0388 per
+//! receiver); Sponza's atrium 11.59 → 11.60 % (11.62 % per receiver); 7 % more time per
+//! receiver (`make bench`, factorized: 14.6 → 15.6 µs). It replaces a growth by
+//! (t/(t − δ))² of what a texel only partly covers (δ the offset along the direction),
+//! which counted a surface's approach twice where its splats tile texels partly: both
+//! together gave 1.52 %. Looking texels up where the receiver sees them (the direction
+//! error, nearest texel) flickered more, texels jumping whole. ε is the one setting
 //! that trades speed for error; `make report` sweeps it.
 //!
 //! **Kept cuts.** A cut holds for any receiver inside its bounds, member or not
@@ -366,6 +377,7 @@ pub fn cluster_cut(
             frontier.push(node);
         }
     }
+    shared.finish(layout);
     stats.shared_splats += gather_stats.splats();
     stats.frontier_nodes += frontier.len() as u64;
 }
@@ -566,6 +578,51 @@ mod tests {
     }
 
     #[test]
+    fn a_shared_far_field_follows_a_receivers_offset_to_first_order() {
+        // A room whose radiance grows along x (1 + 0.8x), seen from a receiver facing up;
+        // the cut made for one receiver at the centre shares everything. Receivers 0.1
+        // to either side along x import it: the slope of their irradiance must be the
+        // room's (a fine per-receiver gather: R 48, σ 0.002), which without the
+        // parallax it was not (measured: 0.48 against 1.74; 1.88 with it), and along y,
+        // where the room does not change, it must stay flat.
+        let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
+        let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let gt = GatherTree::new(&view);
+        let params = GatherParams::default();
+        let layout = Layout::new(params.resolution);
+        let (centre, normal) = (Vec3::new(0.0, 0.0, -0.4), Vec3::Z);
+        let one = [ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO }];
+        let mut shared = SphereBuffer::new(params.resolution);
+        let (mut frontier, mut fs) = (Vec::new(), FactorStats::default());
+        let bounds = ClusterBounds::of(&one, &[0]);
+        cluster_cut(&gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
+        assert!(frontier.is_empty() && fs.shared_splats > 100, "all shared: {fs:?}");
+        let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
+        let (fine_layout, mut fine_mb, mut mb) =
+            (Layout::new(48), Microbuffer::new(48), Microbuffer::new(params.resolution));
+        let mut gs = GatherStats::default();
+        let mut slopes = |along: Vec3| {
+            let (mut member, mut alone) = ([0.0f32; 2], [0.0f32; 2]);
+            for (k, side) in [-1.0f32, 1.0].into_iter().enumerate() {
+                let p = centre + 0.1 * side * along;
+                member[k] =
+                    gather_member(&gt, &layout, &shared, &mut mb, &frontier, p, normal, &params, &mut gs).irradiance.x;
+                alone[k] = gather::gather(&gt, &fine_layout, &mut fine_mb, p, normal, &fine, &mut gs).irradiance.x;
+            }
+            ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2)
+        };
+        let (member_x, fine_x) = slopes(Vec3::X);
+        let (member_y, fine_y) = slopes(Vec3::Y);
+        eprintln!(
+            "irradiance slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
+        );
+        assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
+        assert!((member_x / fine_x - 1.0).abs() < 0.15, "along x: {member_x} against {fine_x}");
+        assert!(member_y.abs() < 0.05 * fine_x && fine_y.abs() < 0.05 * fine_x, "along y: {member_y}, {fine_y}");
+    }
+
+    #[test]
     fn shared_far_field_matches_per_receiver_gather() {
         // Receivers in the middle of a room lit unevenly (radiance varies over the walls).
         let (s, l) = room(0.04, |p| Rgb::new(1.0 + p.x, 1.0 + 0.5 * p.y, 1.0 - 0.3 * p.z));
@@ -712,7 +769,9 @@ mod tests {
         }
         let (rise_alone, rise_shared) = (alone[6] - alone[0], shared_e[6] - shared_e[0]);
         assert!(rise_alone > 0.02 * alone[0], "the wall grows as the receiver nears it: {alone:?}");
-        // Outlines grow with the magnification, covered texels stay: about 2/3 of the rise.
+        // The wall's outline moves out with the parallax gradient as the receiver nears
+        // it: measured 1.14 times the rise alone (about 2/3 before the gradient, when
+        // only what a texel partly covered grew).
         assert!((rise_shared - rise_alone).abs() < 0.5 * rise_alone, "rise {rise_shared} shared, {rise_alone} alone");
     }
 

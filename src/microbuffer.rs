@@ -259,6 +259,10 @@ pub struct Layout {
     pub texel_solid_angle: f32,
     /// Angular width of a texel, √(2π/R²).
     pub texel_angle: f32,
+    /// Per texel, the dual vectors (local frame) of its two grid steps: a small turn δω
+    /// of the direction at the texel centre moves it `dual[0]·δω` texels along i and
+    /// `dual[1]·δω` along j ([`SphereBuffer::finish`]).
+    pub texel_dual: Vec<[Vec3; 2]>,
 }
 
 impl Layout {
@@ -268,6 +272,7 @@ impl Layout {
         let mut direction = Vec::with_capacity(res * res);
         let mut sub_direction = Vec::with_capacity(res * res);
         let mut cos_weight = Vec::with_capacity(res * res);
+        let mut texel_dual = Vec::with_capacity(res * res);
         let r = res as f64;
         for j in 0..res {
             for i in 0..res {
@@ -276,13 +281,31 @@ impl Layout {
                 };
                 direction.push(at(0.5, 0.5));
                 sub_direction.push(SUBSAMPLES.map(|(x, y)| at(x, y)));
+                // One texel's step along i and along j (the map's Jacobian, by central
+                // differences across the texel), and their duals: D_i·T_i = 1, D_i·T_j = 0.
+                let (step_i, step_j) = (at(1.0, 0.5) - at(0.0, 0.5), at(0.5, 1.0) - at(0.5, 0.0));
+                let (a, b, c) = (step_i.dot(step_i), step_i.dot(step_j), step_j.dot(step_j));
+                let det = a * c - b * b;
+                texel_dual.push(if det > 0.0 {
+                    [(c * step_i - b * step_j) / det, (a * step_j - b * step_i) / det]
+                } else {
+                    [Vec3::ZERO; 2]
+                });
                 // Equal area: ∫_t cosθ dω = (2π/R²)·(mean of cosθ over the texel).
                 let o = |k: usize| 2.0 * k as f64 / r - 1.0;
                 let mean = mean_cosine(o(i), o(i + 1), o(j), o(j + 1));
                 cos_weight.push((2.0 * std::f64::consts::PI / (r * r) * mean) as f32);
             }
         }
-        Layout { res, direction, sub_direction, cos_weight, texel_solid_angle, texel_angle: texel_solid_angle.sqrt() }
+        Layout {
+            res,
+            direction,
+            sub_direction,
+            cos_weight,
+            texel_solid_angle,
+            texel_angle: texel_solid_angle.sqrt(),
+            texel_dual,
+        }
     }
 }
 
@@ -372,17 +395,85 @@ struct ImportMap {
 #[derive(Clone, Debug)]
 pub struct SphereBuffer {
     pub halves: [Microbuffer; 2],
+    /// Per texel of both halves (half · R² + index), per colour, the world vector g with
+    /// which a receiver at centre + δ sees about E·(1 + g·δ) of energy there, E what the
+    /// centre sees ([`SphereBuffer::finish`]); zero until then.
+    parallax: Vec<[Vec3; 3]>,
+    /// Each texel's energy and depth, for `finish` (kept to reuse the allocation).
+    scratch: Vec<(Rgb, f32)>,
 }
 
 impl SphereBuffer {
     pub fn new(res: usize) -> Self {
-        SphereBuffer { halves: [Microbuffer::new(res), Microbuffer::new(res)] }
+        SphereBuffer {
+            halves: [Microbuffer::new(res), Microbuffer::new(res)],
+            parallax: vec![[Vec3::ZERO; 3]; 2 * res * res],
+            scratch: Vec::new(),
+        }
     }
 
     /// Bytes of the two halves' per-texel columns at resolution `res`: each texel's
-    /// layers and its two surfaces.
+    /// layers, its two surfaces and its parallax gradient.
     pub fn bytes(res: usize) -> usize {
-        2 * res * res * (std::mem::size_of::<Texel>() + 2 * std::mem::size_of::<SplatSurface>())
+        2 * res
+            * res
+            * (std::mem::size_of::<Texel>()
+                + 2 * std::mem::size_of::<SplatSurface>()
+                + std::mem::size_of::<[Vec3; 3]>())
+    }
+
+    /// Once everything shared is splatted: each texel's first-order parallax, how its
+    /// energy changes as the receiver moves off the centre (after the translational
+    /// gradient of Ward and Heckbert 1992, "Irradiance Gradients": the boundary between
+    /// two cells moves by the receiver's offset across the ray over the nearer cell's
+    /// distance). A receiver at c + δ sees in direction ω what the centre sees at
+    /// ω + δ⊥/s, s the distance of what is there; so texel t's energy E changes by
+    /// ∇E·(D_i, D_j)·δ/s, with ∇E by differences to the texel's neighbours along the
+    /// map's two axes, each over the nearer of the two surfaces' depths (a silhouette
+    /// moves with what stands in front), and (D_i, D_j) the duals of the texel's steps
+    /// ([`Layout::texel_dual`]); kept relative to E, as a gain. Without it the far field
+    /// is seen from the centre by every receiver of the cluster: a ramp of error across
+    /// each cluster, which shows as blocks and changes from frame to frame.
+    pub fn finish(&mut self, layout: &Layout) {
+        let res = self.halves[0].res;
+        let n = res * res;
+        debug_assert_eq!(layout.res, res, "a layout of another resolution");
+        for k in 0..2 {
+            let half = &self.halves[k];
+            self.scratch.clear();
+            self.scratch.extend((0..n).map(|t| {
+                let texel = &half.texels[t];
+                let depth = if texel.occlusion > 0.0 {
+                    texel.depth
+                } else if texel.occlusion2 > 0.0 {
+                    texel.depth2
+                } else {
+                    f32::INFINITY
+                };
+                (half.texel_energy(t), depth)
+            }));
+            let scratch = &self.scratch;
+            // The change of energy per texel step from `a` to `b`, over the nearer depth.
+            let step = |a: usize, b: usize| {
+                let s = scratch[a].1.min(scratch[b].1);
+                if s.is_finite() && s > 0.0 { (scratch[b].0 - scratch[a].0) / s } else { Rgb::ZERO }
+            };
+            for j in 0..res {
+                for i in 0..res {
+                    let t = j * res + i;
+                    let along = |back: Option<usize>, ahead: Option<usize>| {
+                        let sum = back.map_or(Rgb::ZERO, |b| step(b, t)) + ahead.map_or(Rgb::ZERO, |a| step(t, a));
+                        sum / (usize::from(back.is_some()) + usize::from(ahead.is_some())).max(1) as f32
+                    };
+                    let g_i = along((i > 0).then(|| t - 1), (i + 1 < res).then_some(t + 1));
+                    let g_j = along((j > 0).then(|| t - res), (j + 1 < res).then_some(t + res));
+                    let [d_i, d_j] = layout.texel_dual[t].map(|d| half.to_world(d));
+                    let energy = scratch[t].0;
+                    self.parallax[k * n + t] = [0, 1, 2]
+                        .map(|c| if energy[c] > 0.0 { (g_i[c] * d_i + g_j[c] * d_j) / energy[c] } else { Vec3::ZERO });
+                }
+            }
+        }
     }
 
     /// Empties both halves around `centre`, split by the plane normal to unit `axis`.
@@ -393,6 +484,7 @@ impl SphereBuffer {
     pub fn reset(&mut self, centre: Vec3, axis: Vec3) {
         self.halves[0].reset(centre, axis);
         self.halves[1].reset(centre, -axis);
+        self.parallax.fill([Vec3::ZERO; 3]);
     }
 
     /// The axis of the first half.
@@ -541,7 +633,9 @@ impl Microbuffer {
     /// what `shared` holds in each texel's direction: the far field a receiver cluster
     /// shares ([`SphereBuffer`]), seen from a receiver near its centre. Each texel takes
     /// the shared texel its centre direction falls in (both maps have texels of 2π/R² sr,
-    /// so a texel's energy carries over); depths shift by the offset along the direction.
+    /// so a texel's energy carries over), its light changed by the texel's parallax
+    /// gradient for the receiver's offset from the centre ([`SphereBuffer::finish`]);
+    /// depths shift by the offset along the direction.
     pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
         debug_assert_eq!(shared.halves[0].res, self.res, "a shared far field of another resolution");
         let (t, b) = orthonormal_basis(normal);
@@ -561,33 +655,30 @@ impl Microbuffer {
             let (k, s) = (src as usize / n, src as usize % n);
             let half = &shared.halves[k];
             let mut texel = half.texels[s];
+            // The parallax (SphereBuffer::finish), as a gain on every layer's light: the
+            // texel's energy changes by g·δ, whatever mix of layers it comes from, and
+            // where the near field later covers the texel, the correction is hidden with
+            // what it corrects. Being first-order, it is held within 1/8 to 8 times the
+            // light (so a shining surface never turns black, which would make it a far
+            // side, and a dim texel beside a bright one does not overshoot without end).
+            let g = &shared.parallax[src as usize];
+            let gain = (Rgb::ONE + Rgb::new(g[0].dot(offset), g[1].dot(offset), g[2].dot(offset)))
+                .clamp(Rgb::splat(0.125), Rgb::splat(8.0));
+            texel.radiance *= gain;
+            texel.radiance2 *= gain;
+            texel.behind *= gain;
+            texel.hidden *= gain;
             if texel.occlusion == 0.0 && texel.occlusion2 == 0.0 {
                 // Nothing but the rest (or nothing at all): no surface to move or grow.
                 self.texels[t] = texel;
                 continue;
             }
+            // Depths shift by the offset along the direction. Coverage stays: the
+            // parallax above moves what the centre sees across the texels; growing what
+            // a texel only partly covers by (t/(t − shift))² as well, as the import did
+            // before it, counted a surface's approach twice where its splats tile the
+            // texels partly (the Cornell box: 1.52 % factorized with both, 1.48 % without).
             let shift = offset.dot(*world);
-            // Seen from the receiver, a surface at distance t from the centre lies at
-            // about t − shift and looks m = (t / (t − shift))² as large. A texel it only
-            // partly covers (an outline, or an item smaller than a texel) grows by m in
-            // coverage and energy, up to full; a texel it covers does not change (the
-            // radiance of an extended surface is the same from anywhere). Else the shared
-            // far field dims what a receiver is nearer to than the centre, brightens
-            // what it is farther from, and the error changes from cluster to cluster.
-            let magnify = |t: f32, c: f32| {
-                let r = t - shift;
-                if !(t.is_finite() && r > 0.0 && c > 0.0 && c < 1.0) {
-                    return 1.0;
-                }
-                ((c * (t / r) * (t / r)).min(1.0)) / c
-            };
-            let (m1, m2) = (magnify(texel.depth, texel.coverage), magnify(texel.depth2, texel.coverage2));
-            texel.radiance *= m1;
-            texel.coverage *= m1;
-            texel.occlusion *= m1;
-            texel.radiance2 *= m2;
-            texel.coverage2 *= m2;
-            texel.occlusion2 *= m2;
             texel.depth -= shift;
             texel.depth2 -= shift;
             self.texels[t] = texel;

@@ -642,8 +642,8 @@ fn neighbour_mean(
 }
 
 /// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
-/// take [`SphereBuffer::bytes`], 288·R² (72 kB at R 16), so a tile keeps up to 56 cuts
-/// at R 16 (it makes about 9), 3 at R 64, and always at least one.
+/// take [`SphereBuffer::bytes`], 360·R² (92 kB at R 16), so a tile keeps up to 45 cuts
+/// at R 16 (it makes about 9), 2 at R 64, and always at least one.
 const KEPT_CUT_BYTES: usize = 4 << 20;
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
