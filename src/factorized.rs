@@ -45,16 +45,20 @@
 //! splat's direction is off by up to ε radians and its solid angle by up to about 2ε
 //! (the receiver is nearer or farther by up to ρ). Uncorrected, that is a ramp of
 //! error across every cluster, which shows as blocks and moves from frame to frame.
-//! The import corrects it to first order with each shared texel's parallax gradient
+//! The import corrects it to first order with each shared texel's parallax
 //! ([`SphereBuffer::finish`], after Ward and Heckbert's translational irradiance
 //! gradients): what the receiver at c + δ sees in direction ω is what c sees at
-//! ω + δ⊥/s, s the depth there, so each texel's light changes by its energy gradient
-//! over the map, over the nearer depth at each texel edge, dotted with δ. Cornell box
-//! (512², 4 spp, against a 4096-spp reference): 1.58 % → 1.48 % mean relative error
-//! factorized (1.43 % per receiver), 1.57 % → 1.48 % by default; flicker of the 10-frame
-//! pan at 1 spp 0.0427 → 0.0418 factorized and 0.0422 → 0.0415 by default (0.0388 per
-//! receiver); Sponza's atrium 11.59 → 11.60 % (11.62 % per receiver); 7 % more time per
-//! receiver (`make bench`, factorized: 14.6 → 15.6 µs). It replaces a growth by
+//! ω + δ⊥/s, s the depth there, so each texel's light changes by its differences to
+//! its neighbours, each over the nearer depth of the two, times the shift in texels;
+//! what slides into an empty texel covers it, so that an outline against nothing moves
+//! and an item smaller than a texel grows as the receiver nears it. Cornell box (512²,
+//! 4 spp, against a 4096-spp reference): 1.58 % → 1.49 % mean relative error factorized
+//! (1.43 % per receiver), 1.57 % → 1.49 % by default; flicker of the 10-frame pan at
+//! 1 spp 0.0427 → 0.0421 factorized and 0.0422 → 0.0420 by default (0.0388 per receiver;
+//! 0.0418 and 0.0415 with central differences and nothing sliding into empty texels,
+//! 1.48 %, but a lone patch's outline then moved half as far and a small one did not
+//! grow); Sponza's atrium 11.59 → 11.60 % (11.62 % per receiver); about 7 % more time
+//! per receiver (`make bench`, factorized: 14.6 → 15.6 µs). It replaces a growth by
 //! (t/(t − δ))² of what a texel only partly covers (δ the offset along the direction),
 //! which counted a surface's approach twice where its splats tile texels partly: both
 //! together gave 1.52 %. Looking texels up where the receiver sees them (the direction
@@ -90,7 +94,8 @@ impl Default for FactorParams {
         // ε = 0.2 from a sweep on the Cornell box (512², σ 0.1, R 16, 4 spp, against a
         // 4096-spp reference): 3.3× faster than per-receiver gathering for +0.3
         // percentage points of mean relative error; 0.05 gave 2.0× for +0.2. Since the
-        // shared far field is split across the cluster's normal: 4.1× (1 spp) for +0.09.
+        // shared far field is split across the cluster's normal: 4.1× (1 spp) for +0.09;
+        // with its parallax, 4.1× for +0.06.
         FactorParams { parallax: 0.2, max_receivers: 32 }
     }
 }
@@ -377,7 +382,9 @@ pub fn cluster_cut(
             frontier.push(node);
         }
     }
-    shared.finish(layout);
+    // A flat cluster's receivers (normals all the axis, to rounding: ClusterBounds::of)
+    // import the first half alone, but for texels at the horizon.
+    shared.finish(layout, bounds.cone_cos <= 1.0 - 1e-6);
     stats.shared_splats += gather_stats.splats();
     stats.frontier_nodes += frontier.len() as u64;
 }
@@ -620,6 +627,65 @@ mod tests {
         assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
         assert!((member_x / fine_x - 1.0).abs() < 0.15, "along x: {member_x} against {fine_x}");
         assert!(member_y.abs() < 0.05 * fine_x && fine_y.abs() < 0.05 * fine_x, "along y: {member_y}, {fine_y}");
+    }
+
+    #[test]
+    fn a_lone_patch_moves_and_grows_in_a_shared_far_field_as_it_does_alone() {
+        // A glowing square patch facing down at height 1 over a receiver facing up, with
+        // nothing else around it (the texels beside its outline are empty), shared from
+        // a cut made for one receiver at the centre. Receivers 0.1 to either side along
+        // x and up along z import it; the slope of their irradiance must follow a fine
+        // gather's (R 48, σ 0.002). Measured (member, fine): 1.2 m patch along x 0.548,
+        // 0.590; 0.15 m patch (about a texel) along z 0.0444, 0.0448. With central
+        // differences as a gain alone, the light sliding into the empty texels was lost
+        // (0.413 along x) and the small patch hardly grew (0.0128 along z); without the
+        // parallax, growing what a texel partly covers, 0.189 and 0.0452.
+        for (side, along) in [(1.2f32, Vec3::X), (0.15, Vec3::Z)] {
+            let mut s = SurfelColumns::default();
+            let steps = 24;
+            let spacing = side / steps as f32;
+            for j in 0..steps {
+                for i in 0..steps {
+                    let (u, v) = ((i as f32 + 0.5) * spacing, (j as f32 - steps as f32 / 2.0 + 0.5) * spacing);
+                    s.position.push(Vec3::new(u - 0.2 * side, v, 1.0));
+                    s.normal.push(-Vec3::Z);
+                    s.radius.push(spacing / PI.sqrt());
+                    s.material.push(0);
+                    s.reflectance.push(Rgb::ONE);
+                    s.triangle.push(0);
+                }
+            }
+            let l = vec![Rgb::ONE; s.position.len()];
+            let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
+            let view = tree.view();
+            let gt = GatherTree::new(&view);
+            let params = GatherParams::default();
+            let layout = Layout::new(params.resolution);
+            let (centre, normal) = (Vec3::ZERO, Vec3::Z);
+            let one = [ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO }];
+            let mut shared = SphereBuffer::new(params.resolution);
+            let (mut frontier, mut fs) = (Vec::new(), FactorStats::default());
+            let bounds = ClusterBounds::of(&one, &[0]);
+            cluster_cut(&gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
+            assert!(frontier.is_empty(), "all shared: {fs:?}");
+            let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
+            let (fine_layout, mut fine_mb) = (Layout::new(48), Microbuffer::new(48));
+            let mut mb = Microbuffer::new(params.resolution);
+            let mut gs = GatherStats::default();
+            let (mut member, mut alone) = ([0.0f32; 2], [0.0f32; 2]);
+            for (k, sign) in [-1.0f32, 1.0].into_iter().enumerate() {
+                let p = centre + 0.1 * sign * along;
+                member[k] =
+                    gather_member(&gt, &layout, &shared, &mut mb, &frontier, p, normal, &params, &mut gs).irradiance.x;
+                alone[k] = gather::gather(&gt, &fine_layout, &mut fine_mb, p, normal, &fine, &mut gs).irradiance.x;
+            }
+            let (member_slope, fine_slope) = ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2);
+            eprintln!("patch {side} along {along}: slope member {member_slope:.4}, fine {fine_slope:.4}");
+            assert!(
+                (member_slope / fine_slope - 1.0).abs() < 0.15,
+                "patch {side} along {along}: {member_slope} against {fine_slope}"
+            );
+        }
     }
 
     #[test]

@@ -395,19 +395,45 @@ struct ImportMap {
 #[derive(Clone, Debug)]
 pub struct SphereBuffer {
     pub halves: [Microbuffer; 2],
-    /// Per texel of both halves (half · R² + index), per colour, the world vector g with
-    /// which a receiver at centre + δ sees about E·(1 + g·δ) of energy there, E what the
-    /// centre sees ([`SphereBuffer::finish`]); zero until then.
-    parallax: Vec<[Vec3; 3]>,
-    /// Each texel's energy and depth, for `finish` (kept to reuse the allocation).
-    scratch: Vec<(Rgb, f32)>,
+    /// Per texel of both halves (half · R² + index), how what it holds changes as the
+    /// receiver moves off the centre ([`SphereBuffer::finish`]); none until then.
+    parallax: Vec<Parallax>,
+    /// Each texel's energy, covered share and depth, for `finish` (kept to reuse the
+    /// allocation).
+    scratch: Vec<(Rgb, f32, f32)>,
 }
+
+/// One shared texel's first-order parallax ([`SphereBuffer::finish`]): a receiver at
+/// centre + δ sees there what the centre sees a·s = `dual·δ` texels away along each of
+/// the map's axes (s the depth), so about E + a·s·ΔE, ΔE the differences to the
+/// neighbours, each over the nearer depth of its two texels.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Parallax {
+    /// The world duals of the texel's steps along i and j ([`Layout::texel_dual`]).
+    dual: [Vec3; 2],
+    /// Per axis, the energy's change per texel of shift toward the neighbour ahead
+    /// (`up`) and toward the one behind (`down`, per texel of negative shift), over the
+    /// nearer depth: the mean of both differences where both neighbours hold something
+    /// (then `up` = `down`), else the difference toward that neighbour.
+    up: [Rgb; 2],
+    down: [Rgb; 2],
+    /// The same for the covered share (what slides into an empty texel covers it).
+    cover_up: [f32; 2],
+    cover_down: [f32; 2],
+    /// 1 / the energy the centre sees (0 where it sees none), which turns the change
+    /// into a gain on the layers.
+    inverse_seen: Rgb,
+}
+
+/// Below this a texel's energy in a colour is taken as none: the change goes nowhere
+/// (a gain over a subnormal energy could overflow).
+const SEEN_MIN: f32 = 1e-20;
 
 impl SphereBuffer {
     pub fn new(res: usize) -> Self {
         SphereBuffer {
             halves: [Microbuffer::new(res), Microbuffer::new(res)],
-            parallax: vec![[Vec3::ZERO; 3]; 2 * res * res],
+            parallax: vec![Parallax::default(); 2 * res * res],
             scratch: Vec::new(),
         }
     }
@@ -417,28 +443,35 @@ impl SphereBuffer {
     pub fn bytes(res: usize) -> usize {
         2 * res
             * res
-            * (std::mem::size_of::<Texel>()
-                + 2 * std::mem::size_of::<SplatSurface>()
-                + std::mem::size_of::<[Vec3; 3]>())
+            * (std::mem::size_of::<Texel>() + 2 * std::mem::size_of::<SplatSurface>() + std::mem::size_of::<Parallax>())
     }
 
-    /// Once everything shared is splatted: each texel's first-order parallax, how its
-    /// energy changes as the receiver moves off the centre (after the translational
+    /// Once everything shared is splatted: each texel's first-order parallax, how what it
+    /// holds changes as the receiver moves off the centre (after the translational
     /// gradient of Ward and Heckbert 1992, "Irradiance Gradients": the boundary between
     /// two cells moves by the receiver's offset across the ray over the nearer cell's
     /// distance). A receiver at c + δ sees in direction ω what the centre sees at
-    /// ω + δ⊥/s, s the distance of what is there; so texel t's energy E changes by
-    /// ∇E·(D_i, D_j)·δ/s, with ∇E by differences to the texel's neighbours along the
-    /// map's two axes, each over the nearer of the two surfaces' depths (a silhouette
-    /// moves with what stands in front), and (D_i, D_j) the duals of the texel's steps
-    /// ([`Layout::texel_dual`]); kept relative to E, as a gain. Without it the far field
+    /// ω + δ⊥/s, s the distance of what is there: `dual·δ/s` texels away along each of
+    /// the map's axes ([`Layout::texel_dual`]). The import changes the texel by that
+    /// shift times, per axis, the mean of its differences to its two neighbours where
+    /// both hold something (central), else the difference toward the neighbour the
+    /// shift points to (upwind: the lookup at the shifted direction, linear between the
+    /// two texels); each difference over the nearer of its two texels' depths (a
+    /// silhouette moves with what stands in front). Upwind beside empty texels, an
+    /// outline against nothing moves as far as it should (central differences moved it
+    /// half as far), and an item smaller than a texel grows into its empty neighbours as
+    /// the receiver nears it (they look toward it). Without the parallax the far field
     /// is seen from the centre by every receiver of the cluster: a ramp of error across
     /// each cluster, which shows as blocks and changes from frame to frame.
-    pub fn finish(&mut self, layout: &Layout) {
+    ///
+    /// With `both_halves` false, the second half (below the axis's horizon) keeps no
+    /// parallax: receivers whose normal is the axis (a flat cluster's) never look there,
+    /// and those within rounding of it only in texels at their horizon.
+    pub fn finish(&mut self, layout: &Layout, both_halves: bool) {
         let res = self.halves[0].res;
         let n = res * res;
         debug_assert_eq!(layout.res, res, "a layout of another resolution");
-        for k in 0..2 {
+        for k in 0..1 + usize::from(both_halves) {
             let half = &self.halves[k];
             self.scratch.clear();
             self.scratch.extend((0..n).map(|t| {
@@ -450,27 +483,59 @@ impl SphereBuffer {
                 } else {
                     f32::INFINITY
                 };
-                (half.texel_energy(t), depth)
+                let (energy, cover) = half.composite(t);
+                (energy, cover, depth)
             }));
             let scratch = &self.scratch;
-            // The change of energy per texel step from `a` to `b`, over the nearer depth.
-            let step = |a: usize, b: usize| {
-                let s = scratch[a].1.min(scratch[b].1);
-                if s.is_finite() && s > 0.0 { (scratch[b].0 - scratch[a].0) / s } else { Rgb::ZERO }
+            // The change of energy and cover from texel `a` to its neighbour `b`, over
+            // the nearer depth; none without a neighbour.
+            let step = |a: usize, b: Option<usize>| {
+                let Some(b) = b else { return (Rgb::ZERO, 0.0) };
+                let s = scratch[a].2.min(scratch[b].2);
+                if s.is_finite() && s > 0.0 {
+                    ((scratch[b].0 - scratch[a].0) / s, (scratch[b].1 - scratch[a].1) / s)
+                } else {
+                    (Rgb::ZERO, 0.0)
+                }
             };
             for j in 0..res {
                 for i in 0..res {
                     let t = j * res + i;
-                    let along = |back: Option<usize>, ahead: Option<usize>| {
-                        let sum = back.map_or(Rgb::ZERO, |b| step(b, t)) + ahead.map_or(Rgb::ZERO, |a| step(t, a));
-                        sum / (usize::from(back.is_some()) + usize::from(ahead.is_some())).max(1) as f32
+                    // At the map's rim (the horizon) the one difference there is continues
+                    // past it, as if the neighbour beyond had the same slope.
+                    let holds = |u: Option<usize>| u.is_some_and(|u| scratch[u].1 > 0.0);
+                    let axis = |ahead: Option<usize>, behind: Option<usize>| {
+                        let (mut a, mut b) = (step(t, ahead), step(t, behind));
+                        if ahead.is_none() {
+                            a = (-b.0, -b.1);
+                        } else if behind.is_none() {
+                            b = (-a.0, -a.1);
+                        }
+                        let smooth = (ahead.is_none() || holds(ahead)) && (behind.is_none() || holds(behind));
+                        (a, b, smooth)
                     };
-                    let g_i = along((i > 0).then(|| t - 1), (i + 1 < res).then_some(t + 1));
-                    let g_j = along((j > 0).then(|| t - res), (j + 1 < res).then_some(t + res));
-                    let [d_i, d_j] = layout.texel_dual[t].map(|d| half.to_world(d));
-                    let energy = scratch[t].0;
-                    self.parallax[k * n + t] = [0, 1, 2]
-                        .map(|c| if energy[c] > 0.0 { (g_i[c] * d_i + g_j[c] * d_j) / energy[c] } else { Vec3::ZERO });
+                    // Per texel of shift up and down the axis: central where smooth.
+                    let slopes = |(a, b, smooth): ((Rgb, f32), (Rgb, f32), bool)| {
+                        if smooth {
+                            let mean = ((a.0 - b.0) * 0.5, (a.1 - b.1) * 0.5);
+                            (mean, mean)
+                        } else {
+                            (a, (-b.0, -b.1))
+                        }
+                    };
+                    let (up_i, down_i) = slopes(axis((i + 1 < res).then_some(t + 1), (i > 0).then(|| t - 1)));
+                    let (up_j, down_j) = slopes(axis((j + 1 < res).then_some(t + res), (j > 0).then(|| t - res)));
+                    let seen = scratch[t].0;
+                    self.parallax[k * n + t] = Parallax {
+                        dual: layout.texel_dual[t].map(|d| half.to_world(d)),
+                        up: [up_i.0, up_j.0],
+                        down: [down_i.0, down_j.0],
+                        cover_up: [up_i.1, up_j.1],
+                        cover_down: [down_i.1, down_j.1],
+                        inverse_seen: Rgb::from_array(
+                            seen.to_array().map(|e| if e > SEEN_MIN { 1.0 / e } else { 0.0 }),
+                        ),
+                    };
                 }
             }
         }
@@ -484,7 +549,7 @@ impl SphereBuffer {
     pub fn reset(&mut self, centre: Vec3, axis: Vec3) {
         self.halves[0].reset(centre, axis);
         self.halves[1].reset(centre, -axis);
-        self.parallax.fill([Vec3::ZERO; 3]);
+        self.parallax.fill(Parallax::default());
     }
 
     /// The axis of the first half.
@@ -655,29 +720,49 @@ impl Microbuffer {
             let (k, s) = (src as usize / n, src as usize % n);
             let half = &shared.halves[k];
             let mut texel = half.texels[s];
-            // The parallax (SphereBuffer::finish), as a gain on every layer's light: the
-            // texel's energy changes by g·δ, whatever mix of layers it comes from, and
-            // where the near field later covers the texel, the correction is hidden with
-            // what it corrects. Being first-order, it is held within 1/8 to 8 times the
-            // light (so a shining surface never turns black, which would make it a far
-            // side, and a dim texel beside a bright one does not overshoot without end).
-            let g = &shared.parallax[src as usize];
-            let gain = (Rgb::ONE + Rgb::new(g[0].dot(offset), g[1].dot(offset), g[2].dot(offset)))
-                .clamp(Rgb::splat(0.125), Rgb::splat(8.0));
-            texel.radiance *= gain;
-            texel.radiance2 *= gain;
-            texel.behind *= gain;
-            texel.hidden *= gain;
+            // The parallax (SphereBuffer::finish). Where the texel holds light, a gain on
+            // every layer's: its energy changes by the gradient's share, whatever mix of
+            // layers it comes from, and where the near field later covers the texel, the
+            // correction is hidden with what it corrects. Being first-order, the gain is
+            // held within 1/8 to 8 (so a shining surface never turns black, which would
+            // make it a far side, and a dim texel beside a bright one does not overshoot
+            // without end). An empty texel takes what slides into it as rest; a black
+            // one (a far side) takes nothing, lest light show through it.
+            let p = &shared.parallax[src as usize];
+            // The change along each axis: the mean of both differences where both
+            // neighbours hold something, else the one toward which the shift points.
+            let (mut change, mut cover) = (Rgb::ZERO, 0.0f32);
+            for axis in 0..2 {
+                let a = p.dual[axis].dot(offset);
+                let up = a > 0.0;
+                change += if up { p.up[axis] } else { p.down[axis] } * a;
+                cover += if up { p.cover_up[axis] } else { p.cover_down[axis] } * a;
+            }
+            let empty = texel.occlusion == 0.0 && texel.occlusion2 == 0.0 && texel.behind_cover == 0.0;
+            if empty && texel.hidden_cover == 0.0 {
+                if cover > 0.0 {
+                    texel.behind = change.max(Rgb::ZERO);
+                    texel.behind_cover = cover.min(1.0);
+                }
+            } else {
+                let gain = (Rgb::ONE + change * p.inverse_seen).clamp(Rgb::splat(0.125), Rgb::splat(8.0));
+                texel.radiance *= gain;
+                texel.radiance2 *= gain;
+                texel.behind *= gain;
+                texel.hidden *= gain;
+            }
             if texel.occlusion == 0.0 && texel.occlusion2 == 0.0 {
                 // Nothing but the rest (or nothing at all): no surface to move or grow.
                 self.texels[t] = texel;
                 continue;
             }
             // Depths shift by the offset along the direction. Coverage stays: the
-            // parallax above moves what the centre sees across the texels; growing what
-            // a texel only partly covers by (t/(t − shift))² as well, as the import did
-            // before it, counted a surface's approach twice where its splats tile the
-            // texels partly (the Cornell box: 1.52 % factorized with both, 1.48 % without).
+            // parallax above moves what the centre sees across the texels, and an item
+            // smaller than a texel grows into its neighbours; growing what a texel only
+            // partly covers by (t/(t − shift))² as well, as the import did before the
+            // gradient, counted a surface's approach twice where its splats tile the
+            // texels partly (the Cornell box: 1.52 % factorized with both, 1.48 %
+            // without).
             let shift = offset.dot(*world);
             texel.depth -= shift;
             texel.depth2 -= shift;
