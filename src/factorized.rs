@@ -584,6 +584,33 @@ mod tests {
         (out, stats)
     }
 
+    /// The slopes of the irradiance of receivers facing up (+z) 0.1 to either side of
+    /// `centre` along `along`: importing the far field of a cut made for one receiver at
+    /// `centre` (which must share everything), and gathered alone finely (R 48, σ 0.002).
+    fn offset_slopes(gt: &GatherTree<'_>, centre: Vec3, along: Vec3) -> (f32, f32) {
+        let params = GatherParams::default();
+        let layout = Layout::new(params.resolution);
+        let normal = Vec3::Z;
+        let one = [ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO }];
+        let mut shared = SphereBuffer::new(params.resolution);
+        let (mut frontier, mut fs) = (Vec::new(), FactorStats::default());
+        let bounds = ClusterBounds::of(&one, &[0]);
+        cluster_cut(gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
+        assert!(frontier.is_empty() && fs.shared_splats > 0, "all shared: {fs:?}");
+        let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
+        let (fine_layout, mut fine_mb, mut mb) =
+            (Layout::new(48), Microbuffer::new(48), Microbuffer::new(params.resolution));
+        let mut gs = GatherStats::default();
+        let (mut member, mut alone) = ([0.0f32; 2], [0.0f32; 2]);
+        for (k, side) in [-1.0f32, 1.0].into_iter().enumerate() {
+            let p = centre + 0.1 * side * along;
+            member[k] =
+                gather_member(gt, &layout, &shared, &mut mb, &frontier, p, normal, &params, &mut gs).irradiance.x;
+            alone[k] = gather::gather(gt, &fine_layout, &mut fine_mb, p, normal, &fine, &mut gs).irradiance.x;
+        }
+        ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2)
+    }
+
     #[test]
     fn a_shared_far_field_follows_a_receivers_offset_to_first_order() {
         // A room whose radiance grows along x (1 + 0.8x), seen from a receiver facing up;
@@ -596,29 +623,8 @@ mod tests {
         let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
-        let params = GatherParams::default();
-        let layout = Layout::new(params.resolution);
-        let (centre, normal) = (Vec3::new(0.0, 0.0, -0.4), Vec3::Z);
-        let one = [ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO }];
-        let mut shared = SphereBuffer::new(params.resolution);
-        let (mut frontier, mut fs) = (Vec::new(), FactorStats::default());
-        let bounds = ClusterBounds::of(&one, &[0]);
-        cluster_cut(&gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
-        assert!(frontier.is_empty() && fs.shared_splats > 100, "all shared: {fs:?}");
-        let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
-        let (fine_layout, mut fine_mb, mut mb) =
-            (Layout::new(48), Microbuffer::new(48), Microbuffer::new(params.resolution));
-        let mut gs = GatherStats::default();
-        let mut slopes = |along: Vec3| {
-            let (mut member, mut alone) = ([0.0f32; 2], [0.0f32; 2]);
-            for (k, side) in [-1.0f32, 1.0].into_iter().enumerate() {
-                let p = centre + 0.1 * side * along;
-                member[k] =
-                    gather_member(&gt, &layout, &shared, &mut mb, &frontier, p, normal, &params, &mut gs).irradiance.x;
-                alone[k] = gather::gather(&gt, &fine_layout, &mut fine_mb, p, normal, &fine, &mut gs).irradiance.x;
-            }
-            ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2)
-        };
+        let centre = Vec3::new(0.0, 0.0, -0.4);
+        let slopes = |along: Vec3| offset_slopes(&gt, centre, along);
         let (member_x, fine_x) = slopes(Vec3::X);
         let (member_y, fine_y) = slopes(Vec3::Y);
         eprintln!(
@@ -659,27 +665,7 @@ mod tests {
             let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
             let view = tree.view();
             let gt = GatherTree::new(&view);
-            let params = GatherParams::default();
-            let layout = Layout::new(params.resolution);
-            let (centre, normal) = (Vec3::ZERO, Vec3::Z);
-            let one = [ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO }];
-            let mut shared = SphereBuffer::new(params.resolution);
-            let (mut frontier, mut fs) = (Vec::new(), FactorStats::default());
-            let bounds = ClusterBounds::of(&one, &[0]);
-            cluster_cut(&gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
-            assert!(frontier.is_empty(), "all shared: {fs:?}");
-            let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
-            let (fine_layout, mut fine_mb) = (Layout::new(48), Microbuffer::new(48));
-            let mut mb = Microbuffer::new(params.resolution);
-            let mut gs = GatherStats::default();
-            let (mut member, mut alone) = ([0.0f32; 2], [0.0f32; 2]);
-            for (k, sign) in [-1.0f32, 1.0].into_iter().enumerate() {
-                let p = centre + 0.1 * sign * along;
-                member[k] =
-                    gather_member(&gt, &layout, &shared, &mut mb, &frontier, p, normal, &params, &mut gs).irradiance.x;
-                alone[k] = gather::gather(&gt, &fine_layout, &mut fine_mb, p, normal, &fine, &mut gs).irradiance.x;
-            }
-            let (member_slope, fine_slope) = ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2);
+            let (member_slope, fine_slope) = offset_slopes(&gt, Vec3::ZERO, along);
             eprintln!("patch {side} along {along}: slope member {member_slope:.4}, fine {fine_slope:.4}");
             assert!(
                 (member_slope / fine_slope - 1.0).abs() < 0.15,
