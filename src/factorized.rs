@@ -57,8 +57,8 @@
 //! 1 spp 0.0427 → 0.0421 factorized and 0.0422 → 0.0420 by default (0.0388 per receiver;
 //! 0.0418 and 0.0415 with central differences and nothing sliding into empty texels,
 //! 1.48 %, but a lone patch's outline then moved half as far and a small one did not
-//! grow); Sponza's atrium 11.59 → 11.60 % (11.62 % per receiver); about 7 % more time
-//! per receiver (`make bench`, factorized: 14.6 → 15.6 µs). It replaces a growth by
+//! grow); Sponza's atrium 11.59 → 11.60 % (11.62 % per receiver); 7.5 % more
+//! instructions factorized (cachegrind, Cornell 96², 4 spp). It replaces a growth by
 //! (t/(t − δ))² of what a texel only partly covers (δ the offset along the direction),
 //! which counted a surface's approach twice where its splats tile texels partly: both
 //! together gave 1.52 %. Looking texels up where the receiver sees them (the direction

@@ -404,9 +404,9 @@ pub struct SphereBuffer {
 }
 
 /// One shared texel's first-order parallax ([`SphereBuffer::finish`]): a receiver at
-/// centre + δ sees there what the centre sees a·s = `dual·δ` texels away along each of
-/// the map's axes (s the depth), so about E + a·s·ΔE, ΔE the differences to the
-/// neighbours, each over the nearer depth of its two texels.
+/// centre + δ sees there what the centre sees `dual·δ`/s texels away along each of the
+/// map's axes (s the depth), so about E + (`dual·δ`)·ΔE/s, ΔE a difference to a
+/// neighbour and s the nearer depth of the two texels.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Parallax {
     /// The world duals of the texel's steps along i and j ([`Layout::texel_dual`]).

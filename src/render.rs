@@ -642,8 +642,9 @@ fn neighbour_mean(
 }
 
 /// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
-/// take [`SphereBuffer::bytes`], 360·R² (92 kB at R 16), so a tile keeps up to 45 cuts
-/// at R 16 (it makes about 9), 2 at R 64, and always at least one.
+/// take [`SphereBuffer::bytes`], 488·R² (125 kB at R 16; and 20·R² of scratch once cut),
+/// so a tile keeps up to 33 cuts at R 16 (it makes about 9), 2 at R 64, and always at
+/// least one.
 const KEPT_CUT_BYTES: usize = 4 << 20;
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
