@@ -1300,6 +1300,22 @@ mod tests {
         SplatSurface { point, normal, tolerance: 0.01, disk_radius: 0.02 }
     }
 
+    /// Resets `mb` and splats `splats` (distance, share of a texel, light, surface) along
+    /// `dir` in `order` (indices into `splats`): the layering tests' splat orders.
+    fn splat_in_order(
+        mb: &mut Microbuffer,
+        l: &Layout,
+        dir: Vec3,
+        splats: &[(f32, f32, Rgb, SplatSurface)],
+        order: &[usize],
+    ) {
+        mb.reset(Vec3::ZERO, Vec3::Z);
+        for &k in order {
+            let (d, share, light, surface) = &splats[k];
+            mb.splat_square(l, dir, *d, share * l.texel_solid_angle, *light, surface);
+        }
+    }
+
     #[test]
     fn the_map_round_trips_and_stays_on_the_hemisphere() {
         for j in 0..40 {
@@ -1459,30 +1475,23 @@ mod tests {
         // A silhouette: a black top over 60 % of the texel, its far side (a sliver
         // inside the top's outline) behind, and the lit floor over the whole texel:
         // the open 40 % shows the floor in full, whatever order the splats come in.
+        let splats =
+            [(1.0, 0.6, Rgb::ZERO, facing(1.0)), (1.2, 0.1, Rgb::ZERO, away(1.2)), (2.0, 1.0, Rgb::ONE, facing(2.0))];
         for order in [[0, 1, 2], [2, 1, 0], [1, 2, 0]] {
-            mb.reset(Vec3::ZERO, Vec3::Z);
-            for k in order {
-                match k {
-                    0 => mb.splat_square(&l, dir, 1.0, sub(0.6), Rgb::ZERO, &facing(1.0)),
-                    1 => mb.splat_square(&l, dir, 1.2, sub(0.1), Rgb::ZERO, &away(1.2)),
-                    _ => mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &facing(2.0)),
-                }
-            }
+            splat_in_order(&mut mb, &l, dir, &splats, &order);
             assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
         }
         // Behind two layers (a black top over 60 %, a lit wall beside it over 20 %), the
         // top's far side (inside its outline) must not take a share of the rest from the
         // floor beyond: the open 20 % shows the floor, as without the far side.
+        let splats = [
+            (1.0, 0.6, Rgb::ZERO, facing(1.0)),
+            (1.5, 0.2, Rgb::ONE, facing(1.5)),
+            (1.8, 0.3, Rgb::ZERO, away(1.8)),
+            (2.0, 1.0, Rgb::ONE, facing(2.0)),
+        ];
         for order in [[0, 1, 2, 3], [2, 0, 1, 3], [2, 3, 1, 0], [3, 2, 1, 0]] {
-            mb.reset(Vec3::ZERO, Vec3::Z);
-            for k in order {
-                match k {
-                    0 => mb.splat_square(&l, dir, 1.0, sub(0.6), Rgb::ZERO, &facing(1.0)),
-                    1 => mb.splat_square(&l, dir, 1.5, sub(0.2), Rgb::ONE, &facing(1.5)),
-                    2 => mb.splat_square(&l, dir, 1.8, sub(0.3), Rgb::ZERO, &away(1.8)),
-                    _ => mb.splat_square(&l, dir, 2.0, sub(1.0), Rgb::ONE, &facing(2.0)),
-                }
-            }
+            splat_in_order(&mut mb, &l, dir, &splats, &order);
             assert!((mb.texel_energy(t).x - 0.4).abs() < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
         }
         // Side by side: a black wall over 30 % of the texel in front of a floor that
@@ -1524,16 +1533,14 @@ mod tests {
         // splats come.
         let floor = plane(1.2 * dir - 0.1 * w, w);
         let wall = plane(1.5 * dir, -dir);
+        let splats = [
+            (1.0, 0.4, Rgb::ZERO, side_wall),
+            (1.2, 0.3, Rgb::ZERO, floor),
+            (1.5, 0.3, Rgb::ZERO, wall),
+            (3.0, 1.0, Rgb::ONE, lit_room),
+        ];
         for order in [[0, 1, 2, 3], [0, 2, 1, 3], [2, 0, 1, 3], [3, 0, 1, 2], [3, 2, 1, 0]] {
-            mb.reset(Vec3::ZERO, Vec3::Z);
-            for k in order {
-                match k {
-                    0 => mb.splat_square(&l, dir, 1.0, sub(0.4), Rgb::ZERO, &side_wall),
-                    1 => mb.splat_square(&l, dir, 1.2, sub(0.3), Rgb::ZERO, &floor),
-                    2 => mb.splat_square(&l, dir, 1.5, sub(0.3), Rgb::ZERO, &wall),
-                    _ => mb.splat_square(&l, dir, 3.0, sub(1.0), Rgb::ONE, &lit_room),
-                }
-            }
+            splat_in_order(&mut mb, &l, dir, &splats, &order);
             assert!(mb.texel_energy(t).x < 1e-4, "order {order:?}: {}", mb.texel_energy(t).x);
             assert!((mb.texel_cover(t) - 1.0).abs() < 1e-4, "order {order:?}: {}", mb.texel_cover(t));
         }
@@ -1648,16 +1655,14 @@ mod tests {
         // rest with it, a quarter of the texel's light came through: 0.25).
         // In any order of the wall's sheets after what lies beyond (a factorized far
         // field comes first), the dark part coming last.
+        let splats = [
+            (1.0, 0.5, Rgb::ZERO, near_sheet),
+            (1.05, 0.5, Rgb::ZERO, back),
+            (1.1, 0.5, Rgb::ZERO, dark_side),
+            (2.0, 0.5, Rgb::ONE, lit_side),
+        ];
         for order in [[0, 1, 2, 3], [3, 0, 1, 2], [3, 1, 0, 2], [0, 3, 1, 2], [2, 0, 1, 3]] {
-            mb.reset(Vec3::ZERO, Vec3::Z);
-            for k in order {
-                match k {
-                    0 => mb.splat_square(&l, dir, 1.0, sub(0.5), Rgb::ZERO, &near_sheet),
-                    1 => mb.splat_square(&l, dir, 1.05, sub(0.5), Rgb::ZERO, &back),
-                    2 => mb.splat_square(&l, dir, 1.1, sub(0.5), Rgb::ZERO, &dark_side),
-                    _ => mb.splat_square(&l, dir, 2.0, sub(0.5), Rgb::ONE, &lit_side),
-                }
-            }
+            splat_in_order(&mut mb, &l, dir, &splats, &order);
             let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
             assert!(e < 1e-4, "order {order:?}: light through the junction: {e}");
             assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
