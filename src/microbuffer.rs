@@ -738,8 +738,9 @@ impl Microbuffer {
                 change += if up { p.up[axis] } else { p.down[axis] } * a;
                 cover += if up { p.cover_up[axis] } else { p.cover_down[axis] } * a;
             }
-            let empty = texel.occlusion == 0.0 && texel.occlusion2 == 0.0 && texel.behind_cover == 0.0;
-            if empty && texel.hidden_cover == 0.0 {
+            // No surface in the texel (the parallax leaves the coverages of any as they are).
+            let no_surface = texel.occlusion == 0.0 && texel.occlusion2 == 0.0;
+            if no_surface && texel.behind_cover == 0.0 && texel.hidden_cover == 0.0 {
                 if cover > 0.0 {
                     texel.behind = change.max(Rgb::ZERO);
                     texel.behind_cover = cover.min(1.0);
@@ -751,7 +752,7 @@ impl Microbuffer {
                 texel.behind *= gain;
                 texel.hidden *= gain;
             }
-            if texel.occlusion == 0.0 && texel.occlusion2 == 0.0 {
+            if no_surface {
                 // Nothing but the rest (or nothing at all): no surface to move or grow.
                 self.texels[t] = texel;
                 continue;
