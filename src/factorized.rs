@@ -58,7 +58,12 @@
 //! 0.0418 and 0.0415 with central differences and nothing sliding into empty texels,
 //! 1.48 %, but a lone patch's outline then moved half as far and a small one did not
 //! grow); Sponza's atrium 11.59 → 11.60 % (11.62 % per receiver); 7.5 % more
-//! instructions factorized (cachegrind, Cornell 96², 4 spp). It replaces a growth by
+//! instructions factorized (cachegrind, Cornell 96², 4 spp). The change is held within
+//! ±7/8 of a texel's energy, symmetrically: a floor of 1/8 under a cap of 8 clipped the
+//! overshoots of steep gradients on the darkening side only, and sharing came out 1.1 %
+//! brighter than the per-receiver gather (0.5 % held symmetrically; mean |difference|
+//! per pixel 2.12 → 1.98 %, Cornell 256², 4 spp; flicker 0.0421 → 0.0415 factorized,
+//! 0.0420 → 0.0413 by default; Sponza 11.60 → 11.58 %). It replaces a growth by
 //! (t/(t − δ))² of what a texel only partly covers (δ the offset along the direction),
 //! which counted a surface's approach twice where its splats tile texels partly: both
 //! together gave 1.52 %. Looking texels up where the receiver sees them (the direction

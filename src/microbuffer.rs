@@ -429,6 +429,16 @@ struct Parallax {
 /// (a gain over a subnormal energy could overflow).
 const SEEN_MIN: f32 = 1e-20;
 
+/// The parallax's gain on a shared texel's light lies within [m, 2 − m] for this m: the
+/// first-order change is held within ±(1 − m) of what the texel holds. Above 0, so that a
+/// shining surface never turns black (which would make it a far side). Symmetric, so
+/// that where a steep gradient overshoots, the clipped brightening of the members on one
+/// side of the centre matches the clipped darkening of those on the other: held within
+/// 1/8 to 8 instead, a dim texel beside a bright one could gain up to 7 times its light
+/// but lose only 7/8 of it, and the factorized Cornell box came out 1.1 % brighter than
+/// the per-receiver gather (0.5 % now; mean |difference| per pixel 2.12 → 1.98 %, 256²).
+const PARALLAX_GAIN_MIN: f32 = 0.125;
+
 impl SphereBuffer {
     pub fn new(res: usize) -> Self {
         SphereBuffer {
@@ -723,11 +733,10 @@ impl Microbuffer {
             // The parallax (SphereBuffer::finish). Where the texel holds light, a gain on
             // every layer's: its energy changes by the gradient's share, whatever mix of
             // layers it comes from, and where the near field later covers the texel, the
-            // correction is hidden with what it corrects. Being first-order, the gain is
-            // held within 1/8 to 8 (so a shining surface never turns black, which would
-            // make it a far side, and a dim texel beside a bright one does not overshoot
-            // without end). An empty texel takes what slides into it as rest; a black
-            // one (a far side) takes nothing, lest light show through it.
+            // correction is hidden with what it corrects. Being first-order, the change is
+            // held within ±7/8 of the texel's energy ([`PARALLAX_GAIN_MIN`]). An empty
+            // texel takes what slides into it as rest; a black one (a far side) takes
+            // nothing, lest light show through it.
             let p = &shared.parallax[src as usize];
             // The change along each axis: the mean of both differences where both
             // neighbours hold something, else the one toward which the shift points.
@@ -746,7 +755,8 @@ impl Microbuffer {
                     texel.behind_cover = cover.min(1.0);
                 }
             } else {
-                let gain = (Rgb::ONE + change * p.inverse_seen).clamp(Rgb::splat(0.125), Rgb::splat(8.0));
+                let gain = (Rgb::ONE + change * p.inverse_seen)
+                    .clamp(Rgb::splat(PARALLAX_GAIN_MIN), Rgb::splat(2.0 - PARALLAX_GAIN_MIN));
                 texel.radiance *= gain;
                 texel.radiance2 *= gain;
                 texel.behind *= gain;
@@ -1452,6 +1462,44 @@ mod tests {
             assert_eq!(mb.texels[t].radiance, shared.halves[0].texels[t].radiance, "texel {t}");
         }
         assert!((mb.integrate(&l).irradiance.z - shared.halves[0].integrate(&l).irradiance.z).abs() < 1e-4);
+    }
+
+    #[test]
+    fn the_parallax_of_a_steep_gradient_averages_out_over_offsets_either_side() {
+        // A dim, fully covered far field with bright texels here and there: their dim
+        // neighbours' first-order change is many times their light, clipped either way.
+        // Receivers at c ± δ must still see, on average, what c sees (the members of a
+        // cluster lie around its centre): clipped overshoots have to cancel. With the
+        // gain held within 1/8 to 8 instead, the pair's mean came out brighter: +7 for
+        // one member against −7/8 for the other.
+        let l = Layout::new(16);
+        let mut shared = SphereBuffer::new(16);
+        let (centre, axis) = (Vec3::new(0.2, 0.1, -0.3), Vec3::Z);
+        shared.reset(centre, axis);
+        for (t, texel) in shared.halves[0].texels.iter_mut().enumerate() {
+            texel.occlusion = 1.0;
+            texel.coverage = 1.0;
+            texel.depth = 1.0;
+            texel.radiance = Rgb::splat(if t % 37 == 5 { 1.0 } else { 0.01 });
+        }
+        shared.finish(&l, false);
+        let seen = |offset: Vec3| {
+            let mut mb = Microbuffer::new(16);
+            mb.import(&l, &shared, centre + offset, axis);
+            (mb.texels.iter().map(|x| x.radiance.x).collect::<Vec<f32>>(), mb.integrate(&l).irradiance.x)
+        };
+        let (at_centre, irradiance) = seen(Vec3::ZERO);
+        // 0.1 and 0.3 at depth 1: shifts of about 0.6 and 2 texels.
+        for offset in [Vec3::new(0.1, 0.0, 0.0), Vec3::new(0.0, -0.3, 0.0), Vec3::new(0.2, 0.2, 0.0)] {
+            let ((plus, e_plus), (minus, e_minus)) = (seen(offset), seen(-offset));
+            assert!(plus.iter().zip(&at_centre).any(|(a, b)| (a - b).abs() > 0.5 * b), "offset {offset}: no parallax");
+            for t in 0..256 {
+                let mean = 0.5 * (plus[t] + minus[t]);
+                assert!((mean - at_centre[t]).abs() <= 1e-5 * at_centre[t].max(1e-2), "offset {offset}, texel {t}");
+            }
+            let mean = 0.5 * (e_plus + e_minus);
+            assert!((mean - irradiance).abs() < 1e-5 * irradiance, "offset {offset}: {mean} against {irradiance}");
+        }
     }
 
     #[test]
