@@ -178,6 +178,8 @@ fn gather_run(
 /// `PBGI_FLICKER_SIZE` names), per-receiver, factorized and by default (factorized and
 /// interpolated), against path-traced frames of the same path length, at 1 spp and then
 /// at 4 and 16 (`PBGI_FLICKER_QUICK` set: the three at 1 spp alone, in about a minute).
+/// At 1 spp also per receiver and interpolated, the default's counterpart without
+/// sharing (measured: the same as per receiver alone, 0.0388).
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
@@ -213,14 +215,19 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
         let alone = pbgi::render::RenderParams { spp: 1, factorized: None, interpolation: None, ..Default::default() };
         let shared = pbgi::render::RenderParams { factorized: Some(Default::default()), ..alone };
         let default = pbgi::render::RenderParams { spp: 1, ..Default::default() };
+        // Per receiver but interpolated as the default is: the default's like-for-like
+        // counterpart, the mode switch alone.
+        let alone_interpolated = pbgi::render::RenderParams { factorized: None, ..default };
         let (f_alone, f_shared, f_default) = (frames(&alone), frames(&shared), frames(&default));
+        let f_alone_interpolated = frames(&alone_interpolated);
         // PBGI_FLICKER_QUICK: the three modes at 1 spp alone, against one reference.
         if std::env::var_os("PBGI_FLICKER_QUICK").is_some() {
             println!(
-                "flicker of the indirect layer, Cornell box {size}², 10 frames, 1 spp: per-receiver {:.4}, factorized {:.4}, default {:.4}; against the per-receiver frames: factorized {:.4}, default {:.4}",
+                "flicker of the indirect layer, Cornell box {size}², 10 frames, 1 spp: per-receiver {:.4}, factorized {:.4}, default {:.4}, per-receiver interpolated {:.4}; against the per-receiver frames: factorized {:.4}, default {:.4}",
                 pbgi::metrics::flicker(&f_alone, &reference),
                 pbgi::metrics::flicker(&f_shared, &reference),
                 pbgi::metrics::flicker(&f_default, &reference),
+                pbgi::metrics::flicker(&f_alone_interpolated, &reference),
                 pbgi::metrics::flicker(&f_shared, &f_alone),
                 pbgi::metrics::flicker(&f_default, &f_alone)
             );
@@ -256,10 +263,11 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
             })
             .collect();
         println!(
-            "flicker of the indirect layer, Cornell box {size}², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4} (two 512-spp references against each other {:.4})   goal: factorized no worse",
+            "flicker of the indirect layer, Cornell box {size}², 10 frames: per-receiver {:.4}, factorized {:.4}, factorized and interpolated (the default) {:.4}, per-receiver and interpolated {:.4} (two 512-spp references against each other {:.4})   goal: factorized no worse",
             pbgi::metrics::flicker(&f_alone, &reference),
             pbgi::metrics::flicker(&f_shared, &reference),
             pbgi::metrics::flicker(&f_default, &reference),
+            pbgi::metrics::flicker(&f_alone_interpolated, &reference),
             pbgi::metrics::flicker(&reference2, &reference)
         );
         // What sharing (and, for the default, interpolation) adds, free of the
