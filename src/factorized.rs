@@ -589,17 +589,21 @@ mod tests {
         (out, stats)
     }
 
-    /// The slopes of the irradiance of receivers facing up (+z) 0.1 to either side of
-    /// `centre` along `along`: importing the far field of a cut made for one receiver at
-    /// `centre` (which must share everything), and gathered alone finely (R 48, σ 0.002).
-    fn offset_slopes(gt: &GatherTree<'_>, centre: Vec3, along: Vec3) -> (f32, f32) {
+    /// The slopes of the irradiance of receivers of `normal` 0.1 to either side of
+    /// `centre` along `along`: importing the far field of a cut made for receivers at
+    /// `centre` of `cut_normals` (which must share everything), and gathered alone finely
+    /// (R 48, σ 0.002).
+    fn offset_slopes(gt: &GatherTree<'_>, centre: Vec3, along: Vec3, cut_normals: &[Vec3], normal: Vec3) -> (f32, f32) {
         let params = GatherParams::default();
         let layout = Layout::new(params.resolution);
-        let normal = Vec3::Z;
-        let one = [ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO }];
+        let at_centre: Vec<ReceiverPoint> = cut_normals
+            .iter()
+            .map(|&normal| ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO })
+            .collect();
         let mut shared = SphereBuffer::new(params.resolution);
         let (mut frontier, mut fs) = (Vec::new(), FactorStats::default());
-        let bounds = ClusterBounds::of(&one, &[0]);
+        let members: Vec<u32> = (0..at_centre.len() as u32).collect();
+        let bounds = ClusterBounds::of(&at_centre, &members);
         cluster_cut(gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
         assert!(frontier.is_empty() && fs.shared_splats > 0, "all shared: {fs:?}");
         let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
@@ -623,21 +627,29 @@ mod tests {
         // to either side along x import it: the slope of their irradiance must be the
         // room's (a fine per-receiver gather: R 48, σ 0.002), which without the
         // parallax it was not (measured: 0.48 against 1.74; 1.88 with it), and along y,
-        // where the room does not change, it must stay flat.
+        // where the room does not change, it must stay flat. Then the cut made for two
+        // receivers at the centre, one facing up and one tilted 0.4 rad toward +x: its
+        // axis is their mean, so each resamples the shared far field into its own
+        // hemisphere, and the parallax goes through that resampling (measured: tilted
+        // 1.755 against 1.647, facing up 1.755 against 1.739).
         let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
         let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
         let gt = GatherTree::new(&view);
         let centre = Vec3::new(0.0, 0.0, -0.4);
-        let slopes = |along: Vec3| offset_slopes(&gt, centre, along);
-        let (member_x, fine_x) = slopes(Vec3::X);
-        let (member_y, fine_y) = slopes(Vec3::Y);
-        eprintln!(
-            "irradiance slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
-        );
-        assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
-        assert!((member_x / fine_x - 1.0).abs() < 0.15, "along x: {member_x} against {fine_x}");
-        assert!(member_y.abs() < 0.05 * fine_x && fine_y.abs() < 0.05 * fine_x, "along y: {member_y}, {fine_y}");
+        let tilted = Vec3::new(0.4f32.sin(), 0.0, 0.4f32.cos());
+        for (cut_normals, normal) in
+            [(&[Vec3::Z][..], Vec3::Z), (&[Vec3::Z, tilted], tilted), (&[Vec3::Z, tilted], Vec3::Z)]
+        {
+            let (member_x, fine_x) = offset_slopes(&gt, centre, Vec3::X, cut_normals, normal);
+            let (member_y, fine_y) = offset_slopes(&gt, centre, Vec3::Y, cut_normals, normal);
+            eprintln!(
+                "cut for {cut_normals:?}, normal {normal}: irradiance slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
+            );
+            assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
+            assert!((member_x / fine_x - 1.0).abs() < 0.15, "normal {normal}, along x: {member_x} against {fine_x}");
+            assert!(member_y.abs() < 0.05 * fine_x && fine_y.abs() < 0.05 * fine_x, "along y: {member_y}, {fine_y}");
+        }
     }
 
     #[test]
@@ -670,7 +682,7 @@ mod tests {
             let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
             let view = tree.view();
             let gt = GatherTree::new(&view);
-            let (member_slope, fine_slope) = offset_slopes(&gt, Vec3::ZERO, along);
+            let (member_slope, fine_slope) = offset_slopes(&gt, Vec3::ZERO, along, &[Vec3::Z], Vec3::Z);
             eprintln!("patch {side} along {along}: slope member {member_slope:.4}, fine {fine_slope:.4}");
             assert!(
                 (member_slope / fine_slope - 1.0).abs() < 0.15,
