@@ -177,9 +177,9 @@ fn gather_run(
 /// Flicker of a 10-frame camera move (2 cm sideways per frame) at 128² (or the side
 /// `PBGI_FLICKER_SIZE` names), per-receiver, factorized and by default (factorized and
 /// interpolated), against path-traced frames of the same path length, at 1 spp and then
-/// at 4 and 16 (`PBGI_FLICKER_QUICK` set: the three at 1 spp alone, in about a minute).
-/// At 1 spp also per receiver and interpolated, the default's counterpart without
-/// sharing (measured: the same as per receiver alone, 0.0388).
+/// at 4 and 16; at 1 spp also per receiver and interpolated, the default's counterpart
+/// without sharing (measured: the same as per receiver alone, 0.0388).
+/// `PBGI_FLICKER_QUICK` set: the four at 1 spp alone, in about a minute and a half.
 fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'_>, baked: &Baked) {
     use glam::Vec3;
     use pbgi::camera::Camera;
@@ -220,7 +220,7 @@ fn flicker_bench(scene: &pbgi::scene::Scene, caster: &pbgi::raycast::RayCaster<'
         let alone_interpolated = pbgi::render::RenderParams { factorized: None, ..default };
         let (f_alone, f_shared, f_default) = (frames(&alone), frames(&shared), frames(&default));
         let f_alone_interpolated = frames(&alone_interpolated);
-        // PBGI_FLICKER_QUICK: the three modes at 1 spp alone, against one reference.
+        // PBGI_FLICKER_QUICK: the four modes at 1 spp alone, against one reference.
         if std::env::var_os("PBGI_FLICKER_QUICK").is_some() {
             println!(
                 "flicker of the indirect layer, Cornell box {size}², 10 frames, 1 spp: per-receiver {:.4}, factorized {:.4}, default {:.4}, per-receiver interpolated {:.4}; against the per-receiver frames: factorized {:.4}, default {:.4}",

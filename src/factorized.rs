@@ -592,8 +592,14 @@ mod tests {
     /// The slopes of the irradiance of receivers of `normal` 0.1 to either side of
     /// `centre` along `along`: importing the far field of a cut made for receivers at
     /// `centre` of `cut_normals` (which must share everything), and gathered alone finely
-    /// (R 48, σ 0.002).
-    fn offset_slopes(gt: &GatherTree<'_>, centre: Vec3, along: Vec3, cut_normals: &[Vec3], normal: Vec3) -> (f32, f32) {
+    /// (R 48, σ 0.002); then the two ways' mean irradiances over the two receivers.
+    fn offset_slopes(
+        gt: &GatherTree<'_>,
+        centre: Vec3,
+        along: Vec3,
+        cut_normals: &[Vec3],
+        normal: Vec3,
+    ) -> (f32, f32, f32, f32) {
         let params = GatherParams::default();
         let layout = Layout::new(params.resolution);
         let at_centre: Vec<ReceiverPoint> = cut_normals
@@ -617,7 +623,8 @@ mod tests {
                 gather_member(gt, &layout, &shared, &mut mb, &frontier, p, normal, &params, &mut gs).irradiance.x;
             alone[k] = gather::gather(gt, &fine_layout, &mut fine_mb, p, normal, &fine, &mut gs).irradiance.x;
         }
-        ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2)
+        let mean = |x: [f32; 2]| 0.5 * (x[0] + x[1]);
+        ((member[1] - member[0]) / 0.2, (alone[1] - alone[0]) / 0.2, mean(member), mean(alone))
     }
 
     #[test]
@@ -631,7 +638,10 @@ mod tests {
         // receivers at the centre, one facing up and one tilted 0.4 rad toward +x: its
         // axis is their mean, so each resamples the shared far field into its own
         // hemisphere, and the parallax goes through that resampling (measured: tilted
-        // 1.755 against 1.647, facing up 1.755 against 1.739).
+        // 1.755 against 1.647, facing up 1.755 against 1.739: the resampled slopes agree
+        // with each other more than the fine ones do). Each member's irradiance must be
+        // its own normal's (tilted 3.90 against 3.97 fine, facing up 3.15 against 3.14), a
+        // guard against a map that copies the shared texels whatever the normal.
         let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
         let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
@@ -641,8 +651,13 @@ mod tests {
         for (cut_normals, normal) in
             [(&[Vec3::Z][..], Vec3::Z), (&[Vec3::Z, tilted], tilted), (&[Vec3::Z, tilted], Vec3::Z)]
         {
-            let (member_x, fine_x) = offset_slopes(&gt, centre, Vec3::X, cut_normals, normal);
-            let (member_y, fine_y) = offset_slopes(&gt, centre, Vec3::Y, cut_normals, normal);
+            let (member_x, fine_x, member_irradiance, fine_irradiance) =
+                offset_slopes(&gt, centre, Vec3::X, cut_normals, normal);
+            let (member_y, fine_y, _, _) = offset_slopes(&gt, centre, Vec3::Y, cut_normals, normal);
+            assert!(
+                (member_irradiance / fine_irradiance - 1.0).abs() < 0.05,
+                "normal {normal}: irradiance {member_irradiance} against {fine_irradiance}"
+            );
             eprintln!(
                 "cut for {cut_normals:?}, normal {normal}: irradiance slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
             );
@@ -682,7 +697,7 @@ mod tests {
             let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
             let view = tree.view();
             let gt = GatherTree::new(&view);
-            let (member_slope, fine_slope) = offset_slopes(&gt, Vec3::ZERO, along, &[Vec3::Z], Vec3::Z);
+            let (member_slope, fine_slope, _, _) = offset_slopes(&gt, Vec3::ZERO, along, &[Vec3::Z], Vec3::Z);
             eprintln!("patch {side} along {along}: slope member {member_slope:.4}, fine {fine_slope:.4}");
             assert!(
                 (member_slope / fine_slope - 1.0).abs() < 0.15,

@@ -1493,6 +1493,11 @@ mod tests {
         for offset in [Vec3::new(0.1, 0.0, 0.0), Vec3::new(0.0, -0.3, 0.0), Vec3::new(0.2, 0.2, 0.0)] {
             let ((plus, e_plus), (minus, e_minus)) = (seen(offset), seen(-offset));
             assert!(plus.iter().zip(&at_centre).any(|(a, b)| (a - b).abs() > 0.5 * b), "offset {offset}: no parallax");
+            // The overshoots are clipped, at both bounds, and no light turns black (or
+            // negative: unclamped, the pair would still average out).
+            let held_at = |bound: f32| plus.iter().zip(&at_centre).any(|(a, b)| (a / b - bound).abs() < 1e-5);
+            assert!(held_at(PARALLAX_GAIN_MIN) && held_at(2.0 - PARALLAX_GAIN_MIN), "offset {offset}: not clipped");
+            assert!(plus.iter().chain(&minus).all(|&a| a > 0.0), "offset {offset}: a texel turned black");
             for t in 0..256 {
                 let mean = 0.5 * (plus[t] + minus[t]);
                 assert!((mean - at_centre[t]).abs() <= 1e-5 * at_centre[t].max(1e-2), "offset {offset}, texel {t}");
