@@ -49,7 +49,7 @@
 //! ([`SphereBuffer::finish`], after Ward and Heckbert's translational irradiance
 //! gradients): what the receiver at c + δ sees in direction ω is what c sees at
 //! ω + δ⊥/s, s the depth there, so each texel's light changes by its differences to
-//! its neighbours, each over the nearer depth of the two, times the shift in texels;
+//! its neighbours, each over the mean depth of the two, times the shift in texels;
 //! what slides into an empty texel covers it, so that an outline against nothing moves
 //! and an item smaller than a texel grows as the receiver nears it. Cornell box (512²,
 //! 4 spp, against a 4096-spp reference): 1.58 % → 1.49 % mean relative error factorized
@@ -63,7 +63,11 @@
 //! overshoots of steep gradients on the darkening side only, and sharing came out 1.1 %
 //! brighter than the per-receiver gather (0.5 % held symmetrically; mean |difference|
 //! per pixel 2.12 → 1.98 %, Cornell 256², 4 spp; flicker 0.0421 → 0.0415 factorized,
-//! 0.0420 → 0.0413 by default; Sponza 11.60 → 11.58 %). It replaces a growth by
+//! 0.0420 → 0.0413 by default; Sponza 11.60 → 11.58 %). Each difference is over the two
+//! texels' mean depth, not the nearer one's, which overstated the shift where depth
+//! changes fast (grazing angles): 1.98 → 1.74 % per pixel against the per-receiver
+//! gather, Cornell 512² 1.49 → 1.47 % factorized and by default, flicker 0.0415 →
+//! 0.0412 and 0.0413 → 0.0411; Sponza unchanged at 11.58 %. It replaces a growth by
 //! (t/(t − δ))² of what a texel only partly covers (δ the offset along the direction),
 //! which counted a surface's approach twice where its splats tile texels partly: both
 //! together gave 1.52 %. Looking texels up where the receiver sees them (the direction
@@ -633,12 +637,12 @@ mod tests {
         // the cut made for one receiver at the centre shares everything. Receivers 0.1
         // to either side along x import it: the slope of their irradiance must be the
         // room's (a fine per-receiver gather: R 48, σ 0.002), which without the
-        // parallax it was not (measured: 0.48 against 1.74; 1.88 with it), and along y,
+        // parallax it was not (measured: 0.48 against 1.74; 1.85 with it), and along y,
         // where the room does not change, it must stay flat. Then the cut made for two
         // receivers at the centre, one facing up and one tilted 0.4 rad toward +x: its
         // axis is their mean, so each resamples the shared far field into its own
         // hemisphere, and the parallax goes through that resampling (measured: tilted
-        // 1.755 against 1.647, facing up 1.755 against 1.739: the resampled slopes agree
+        // 1.740 against 1.647, facing up 1.750 against 1.739: the resampled slopes agree
         // with each other more than the fine ones do). Each member's irradiance must be
         // its own normal's (tilted 3.90 against 3.97 fine, facing up 3.15 against 3.14), a
         // guard against a map that copies the shared texels whatever the normal.
@@ -673,7 +677,7 @@ mod tests {
         // nothing else around it (the texels beside its outline are empty), shared from
         // a cut made for one receiver at the centre. Receivers 0.1 to either side along
         // x and up along z import it; the slope of their irradiance must follow a fine
-        // gather's (R 48, σ 0.002). Measured (member, fine): 1.2 m patch along x 0.548,
+        // gather's (R 48, σ 0.002). Measured (member, fine): 1.2 m patch along x 0.551,
         // 0.590; 0.15 m patch (about a texel) along z 0.0444, 0.0448. With central
         // differences as a gain alone, the light sliding into the empty texels was lost
         // (0.413 along x) and the small patch hardly grew (0.0128 along z); without the

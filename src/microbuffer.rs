@@ -406,14 +406,14 @@ pub struct SphereBuffer {
 /// One shared texel's first-order parallax ([`SphereBuffer::finish`]): a receiver at
 /// centre + δ sees there what the centre sees `dual·δ`/s texels away along each of the
 /// map's axes (s the depth), so about E + (`dual·δ`)·ΔE/s, ΔE a difference to a
-/// neighbour and s the nearer depth of the two texels.
+/// neighbour and s the mean depth of the two texels (the one's where the other is empty).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Parallax {
     /// The world duals of the texel's steps along i and j ([`Layout::texel_dual`]).
     dual: [Vec3; 2],
     /// Per axis, the energy's change per texel of shift toward the neighbour ahead
     /// (`up`) and toward the one behind (`down`, per texel of negative shift), over the
-    /// nearer depth: the mean of both differences where both neighbours hold something
+    /// pair's depth: the mean of both differences where both neighbours hold something
     /// (then `up` = `down`), else the difference toward that neighbour.
     up: [Rgb; 2],
     down: [Rgb; 2],
@@ -466,8 +466,13 @@ impl SphereBuffer {
     /// shift times, per axis, the mean of its differences to its two neighbours where
     /// both hold something (central), else the difference toward the neighbour the
     /// shift points to (upwind: the lookup at the shifted direction, linear between the
-    /// two texels); each difference over the nearer of its two texels' depths (a
-    /// silhouette moves with what stands in front). Upwind beside empty texels, an
+    /// two texels); each difference over the mean of its two texels' depths, or the one
+    /// texel's where the other holds nothing. (Over the nearer of the two, as Ward and
+    /// Heckbert's cell boundary, the shift came out too large where depth changes fast
+    /// between texels, at grazing angles: the Cornell box's factorized render differed
+    /// from the per-receiver one by 1.98 % per pixel, 1.74 % with the mean, Cornell
+    /// 256², 4 spp; flicker 0.0415 → 0.0412; the slope of a room's gradient 1.877 →
+    /// 1.854 against 1.739 fine.) Upwind beside empty texels, an
     /// outline against nothing moves as far as it should (central differences moved it
     /// half as far), and an item smaller than a texel grows into its empty neighbours as
     /// the receiver nears it (they look toward it). Without the parallax the far field
@@ -498,10 +503,12 @@ impl SphereBuffer {
             }));
             let scratch = &self.scratch;
             // The change of energy and cover from texel `a` to its neighbour `b`, over
-            // the nearer depth; none without a neighbour.
+            // their mean depth (the finite one's beside an empty texel); none without a
+            // neighbour.
             let step = |a: usize, b: Option<usize>| {
                 let Some(b) = b else { return (Rgb::ZERO, 0.0) };
-                let s = scratch[a].2.min(scratch[b].2);
+                let (sa, sb) = (scratch[a].2, scratch[b].2);
+                let s = if sa.is_finite() && sb.is_finite() { 0.5 * (sa + sb) } else { sa.min(sb) };
                 if s.is_finite() && s > 0.0 {
                     ((scratch[b].0 - scratch[a].0) / s, (scratch[b].1 - scratch[a].1) / s)
                 } else {

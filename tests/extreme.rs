@@ -129,7 +129,7 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// left room only. No path of light reaches the right room, so its render must be black
 /// but for leaks through the wall; the bound is a fraction of the lit room's
 /// brightness. Direct light is exact (0: shadow rays are watertight); gathered light
-/// leaks 0.094–0.113 % with the sheets facing each other and 0.076–0.089 % facing out
+/// leaks 0.094–0.113 % with the sheets facing each other and 0.076–0.090 % facing out
 /// (measured, per receiver and by default); by default 0.119 % and 0.092 % before the
 /// parallax's gain was held within symmetric bounds, 0.154 % and 0.119 % before the
 /// shared far field's parallax gradient (`pbgi::factorized`); 0.107–0.165 % facing
