@@ -472,7 +472,11 @@ impl SphereBuffer {
     /// between texels, at grazing angles: the Cornell box's factorized render differed
     /// from the per-receiver one by 1.98 % per pixel, 1.74 % with the mean, Cornell
     /// 256², 4 spp; flicker 0.0415 → 0.0412; the slope of a room's gradient 1.877 →
-    /// 1.854 against 1.739 fine.) Upwind beside empty texels, an
+    /// 1.854 against 1.739 fine. But at a silhouette against a far background the
+    /// nearer depth is the right one, and the mean moves the edge too slowly; no test
+    /// covers that case yet. Telling the two apart by the depths' ratio lost most of
+    /// the gain, 1.91 % with the nearer depth beyond 1.5×; by whether the two texels'
+    /// surfaces are one is untried.) Upwind beside empty texels, an
     /// outline against nothing moves as far as it should (central differences moved it
     /// half as far), and an item smaller than a texel grows into its empty neighbours as
     /// the receiver nears it (they look toward it). Without the parallax the far field
