@@ -596,13 +596,15 @@ mod tests {
     /// The slopes of the irradiance of receivers of `normal` 0.1 to either side of
     /// `centre` along `along`: importing the far field of a cut made for receivers at
     /// `centre` of `cut_normals` (which must share everything), and gathered alone finely
-    /// (R 48, σ 0.002); then the two ways' mean irradiances over the two receivers.
+    /// (R 48, σ 0.002, and more than `min_shared` splats shared); then the two ways'
+    /// mean irradiances over the two receivers.
     fn offset_slopes(
         gt: &GatherTree<'_>,
         centre: Vec3,
         along: Vec3,
         cut_normals: &[Vec3],
         normal: Vec3,
+        min_shared: u64,
     ) -> (f32, f32, f32, f32) {
         let params = GatherParams::default();
         let layout = Layout::new(params.resolution);
@@ -615,7 +617,7 @@ mod tests {
         let members: Vec<u32> = (0..at_centre.len() as u32).collect();
         let bounds = ClusterBounds::of(&at_centre, &members);
         cluster_cut(gt, &layout, &mut shared, &bounds, &params, &FactorParams::default(), &mut frontier, &mut fs);
-        assert!(frontier.is_empty() && fs.shared_splats > 0, "all shared: {fs:?}");
+        assert!(frontier.is_empty() && fs.shared_splats > min_shared, "all shared: {fs:?}");
         let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..params };
         let (fine_layout, mut fine_mb, mut mb) =
             (Layout::new(48), Microbuffer::new(48), Microbuffer::new(params.resolution));
@@ -656,8 +658,8 @@ mod tests {
             [(&[Vec3::Z][..], Vec3::Z), (&[Vec3::Z, tilted], tilted), (&[Vec3::Z, tilted], Vec3::Z)]
         {
             let (member_x, fine_x, member_irradiance, fine_irradiance) =
-                offset_slopes(&gt, centre, Vec3::X, cut_normals, normal);
-            let (member_y, fine_y, _, _) = offset_slopes(&gt, centre, Vec3::Y, cut_normals, normal);
+                offset_slopes(&gt, centre, Vec3::X, cut_normals, normal, 100);
+            let (member_y, fine_y, _, _) = offset_slopes(&gt, centre, Vec3::Y, cut_normals, normal, 100);
             assert!(
                 (member_irradiance / fine_irradiance - 1.0).abs() < 0.05,
                 "normal {normal}: irradiance {member_irradiance} against {fine_irradiance}"
@@ -701,7 +703,7 @@ mod tests {
             let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
             let view = tree.view();
             let gt = GatherTree::new(&view);
-            let (member_slope, fine_slope, _, _) = offset_slopes(&gt, Vec3::ZERO, along, &[Vec3::Z], Vec3::Z);
+            let (member_slope, fine_slope, _, _) = offset_slopes(&gt, Vec3::ZERO, along, &[Vec3::Z], Vec3::Z, 0);
             eprintln!("patch {side} along {along}: slope member {member_slope:.4}, fine {fine_slope:.4}");
             assert!(
                 (member_slope / fine_slope - 1.0).abs() < 0.15,
