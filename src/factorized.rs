@@ -49,7 +49,7 @@
 //! ([`SphereBuffer::finish`], after Ward and Heckbert's translational irradiance
 //! gradients): what the receiver at c + δ sees in direction ω is what c sees at
 //! ω + δ⊥/s, s the depth there, so each texel's light changes by its differences to
-//! its neighbours, each over the mean depth of the two, times the shift in texels;
+//! its neighbours, each over the nearer depth of the two, times the shift in texels;
 //! what slides into an empty texel covers it, so that an outline against nothing moves
 //! and an item smaller than a texel grows as the receiver nears it. Cornell box (512²,
 //! 4 spp, against a 4096-spp reference): 1.58 % → 1.49 % mean relative error factorized
@@ -63,11 +63,14 @@
 //! overshoots of steep gradients on the darkening side only, and sharing came out 1.1 %
 //! brighter than the per-receiver gather (0.5 % held symmetrically; mean |difference|
 //! per pixel 2.12 → 1.98 %, Cornell 256², 4 spp; flicker 0.0421 → 0.0415 factorized,
-//! 0.0420 → 0.0413 by default; Sponza 11.60 → 11.58 %). Each difference is over the two
-//! texels' mean depth, not the nearer one's, which overstated the shift where depth
-//! changes fast (grazing angles): 1.98 → 1.74 % per pixel against the per-receiver
-//! gather, Cornell 512² 1.49 → 1.47 % factorized and by default, flicker 0.0415 →
-//! 0.0412 and 0.0413 → 0.0411; Sponza unchanged at 11.58 %. It replaces a growth by
+//! 0.0420 → 0.0413 by default; Sponza 11.60 → 11.58 %). A texel's depth there is where
+//! its nearest surface crosses it (the coverage-weighted mean distance of that
+//! surface's splats), not its nearest splat's, which overstated the shift wherever a
+//! surface spans depths within a texel: a room's gradient sloped 6.7 % too steeply off
+//! the centre (0.6 % now), and the Cornell box's factorized render differed from the
+//! per-receiver one by 1.98 % per pixel (1.73 % now, 256², 4 spp; Cornell 512² 1.49 →
+//! 1.47 % factorized and by default, flicker 0.0415 → 0.0412 and 0.0413 → 0.0411,
+//! Sponza unchanged at 11.58 %; for 0.8 % more instructions). It replaces a growth by
 //! (t/(t − δ))² of what a texel only partly covers (δ the offset along the direction),
 //! which counted a surface's approach twice where its splats tile texels partly: both
 //! together gave 1.52 %. Looking texels up where the receiver sees them (the direction
@@ -506,6 +509,16 @@ mod tests {
     use crate::surfelize::SurfelColumns;
 
     /// A closed box [-1, 1]³ of inward-facing surfels, emitting `radiance(p)`.
+    /// Appends a disk of reflectance 1 to `s`.
+    fn push_disk(s: &mut SurfelColumns, position: Vec3, normal: Vec3, radius: f32) {
+        s.position.push(position);
+        s.normal.push(normal);
+        s.radius.push(radius);
+        s.material.push(0);
+        s.reflectance.push(Rgb::ONE);
+        s.triangle.push(0);
+    }
+
     fn room(spacing: f32, radiance: impl Fn(Vec3) -> Rgb) -> (SurfelColumns, Vec<Rgb>) {
         let mut s = SurfelColumns::default();
         let mut l = Vec::new();
@@ -521,12 +534,7 @@ mod tests {
                         p[(axis + 2) % 3] = v;
                         let mut n = Vec3::ZERO;
                         n[axis] = -side;
-                        s.position.push(p);
-                        s.normal.push(n);
-                        s.radius.push(spacing / PI.sqrt());
-                        s.material.push(0);
-                        s.reflectance.push(Rgb::ONE);
-                        s.triangle.push(0);
+                        push_disk(&mut s, p, n, spacing / PI.sqrt());
                         l.push(radiance(p));
                     }
                 }
@@ -639,13 +647,14 @@ mod tests {
         // the cut made for one receiver at the centre shares everything. Receivers 0.1
         // to either side along x import it: the slope of their irradiance must be the
         // room's (a fine per-receiver gather: R 48, σ 0.002), which without the
-        // parallax it was not (measured: 0.48 against 1.74; 1.85 with it), and along y,
+        // parallax it was not (measured: 0.48 against 1.74; 1.75 with it), and along y,
         // where the room does not change, it must stay flat. Then the cut made for two
         // receivers at the centre, one facing up and one tilted 0.4 rad toward +x: its
         // axis is their mean, so each resamples the shared far field into its own
         // hemisphere, and the parallax goes through that resampling (measured: tilted
-        // 1.740 against 1.647, facing up 1.750 against 1.739: the resampled slopes agree
-        // with each other more than the fine ones do). Each member's irradiance must be
+        // 1.646 against 1.647, facing up 1.653 against 1.739: resampled, the receiver
+        // facing up loses 5 % of the slope it has from a cut of its own; the cause is
+        // not isolated). Each member's irradiance must be
         // its own normal's (tilted 3.90 against 3.97 fine, facing up 3.15 against 3.14), a
         // guard against a map that copies the shared texels whatever the normal.
         let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
@@ -665,7 +674,7 @@ mod tests {
                 "normal {normal}: irradiance {member_irradiance} against {fine_irradiance}"
             );
             eprintln!(
-                "cut for {cut_normals:?}, normal {normal}: irradiance slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
+                "cut for {cut_normals:?}, normal {normal}: irradiance {member_irradiance:.3}, fine {fine_irradiance:.3}; slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
             );
             assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
             assert!((member_x / fine_x - 1.0).abs() < 0.15, "normal {normal}, along x: {member_x} against {fine_x}");
@@ -674,12 +683,51 @@ mod tests {
     }
 
     #[test]
+    fn a_near_silhouette_before_a_far_wall_moves_at_its_own_depth() {
+        // A room glowing uniformly (inside it the irradiance is π everywhere) with a
+        // square patch of half its radiance facing down 0.6 over a receiver facing up,
+        // off to its +x side: all the change of irradiance as the receiver moves is the
+        // patch's outline moving against the ceiling 0.8 beyond it, at the patch's
+        // depth, not the ceiling's. Shared from a cut made for the centre, the slope along
+        // x must follow a fine gather's, and along y, across which the patch is centred,
+        // stay flat. Measured (member, fine): along x −0.505, −0.541; along y −0.003,
+        // 0.000. Over the mean depth of the two texels at the outline the edge moved a
+        // quarter too slowly (−0.411). (Half bright, not black: the parallax's gain on a
+        // texel's light cannot brighten one that holds none.)
+        let centre = Vec3::new(0.0, 0.0, -0.4);
+        let (mut s, mut l) = room(0.04, |_| Rgb::ONE);
+        let steps = 20;
+        let spacing = 0.6 / steps as f32;
+        for j in 0..steps {
+            for i in 0..steps {
+                let (u, v) = (0.1 + (i as f32 + 0.5) * spacing, -0.3 + (j as f32 + 0.5) * spacing);
+                push_disk(&mut s, centre + Vec3::new(u, v, 0.6), -Vec3::Z, spacing / PI.sqrt());
+                l.push(Rgb::splat(0.5));
+            }
+        }
+        let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let gt = GatherTree::new(&view);
+        let (member_x, fine_x, _, _) = offset_slopes(&gt, centre, Vec3::X, &[Vec3::Z], Vec3::Z, 100);
+        let (member_y, fine_y, _, _) = offset_slopes(&gt, centre, Vec3::Y, &[Vec3::Z], Vec3::Z, 100);
+        eprintln!(
+            "silhouette: slope along x: member {member_x:.4}, fine {fine_x:.4}; along y: {member_y:.4}, {fine_y:.4}"
+        );
+        assert!(fine_x < -0.5, "moving toward the patch darkens: {fine_x}");
+        assert!((member_x / fine_x - 1.0).abs() < 0.15, "along x: {member_x} against {fine_x}");
+        assert!(
+            member_y.abs() < 0.05 * fine_x.abs() && fine_y.abs() < 0.05 * fine_x.abs(),
+            "along y: {member_y}, {fine_y}"
+        );
+    }
+
+    #[test]
     fn a_lone_patch_moves_and_grows_in_a_shared_far_field_as_it_does_alone() {
         // A glowing square patch facing down at height 1 over a receiver facing up, with
         // nothing else around it (the texels beside its outline are empty), shared from
         // a cut made for one receiver at the centre. Receivers 0.1 to either side along
         // x and up along z import it; the slope of their irradiance must follow a fine
-        // gather's (R 48, σ 0.002). Measured (member, fine): 1.2 m patch along x 0.551,
+        // gather's (R 48, σ 0.002). Measured (member, fine): 1.2 m patch along x 0.549,
         // 0.590; 0.15 m patch (about a texel) along z 0.0444, 0.0448. With central
         // differences as a gain alone, the light sliding into the empty texels was lost
         // (0.413 along x) and the small patch hardly grew (0.0128 along z); without the
@@ -691,12 +739,7 @@ mod tests {
             for j in 0..steps {
                 for i in 0..steps {
                     let (u, v) = ((i as f32 + 0.5) * spacing, (j as f32 - steps as f32 / 2.0 + 0.5) * spacing);
-                    s.position.push(Vec3::new(u - 0.2 * side, v, 1.0));
-                    s.normal.push(-Vec3::Z);
-                    s.radius.push(spacing / PI.sqrt());
-                    s.material.push(0);
-                    s.reflectance.push(Rgb::ONE);
-                    s.triangle.push(0);
+                    push_disk(&mut s, Vec3::new(u - 0.2 * side, v, 1.0), -Vec3::Z, spacing / PI.sqrt());
                 }
             }
             let l = vec![Rgb::ONE; s.position.len()];
@@ -746,12 +789,7 @@ mod tests {
         for j in 0..10 {
             for i in 0..10 {
                 let (u, v) = (-0.09 + 0.02 * i as f32, -0.09 + 0.02 * j as f32);
-                s.position.push(centre + 0.1 * normal + u * t + v * b);
-                s.normal.push(-normal);
-                s.radius.push(0.02 / PI.sqrt());
-                s.material.push(0);
-                s.reflectance.push(Rgb::ONE);
-                s.triangle.push(0);
+                push_disk(&mut s, centre + 0.1 * normal + u * t + v * b, -normal, 0.02 / PI.sqrt());
                 l.push(Rgb::splat(0.5));
             }
         }

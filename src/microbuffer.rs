@@ -359,6 +359,10 @@ pub struct Microbuffer {
     pub texels: Vec<Texel>,
     /// The nearest surface of each texel (its first splat's).
     front: Vec<SplatSurface>,
+    /// Σ a·z over the nearest surface's splats of each texel: over its coverage c₁, the
+    /// depth at which that surface lies in the texel (the texel's `depth` is its nearest
+    /// splat's), for the shared far field's parallax ([`SphereBuffer::finish`]).
+    front_depth_sum: Vec<f32>,
     /// The second-nearest surface of each texel.
     front2: Vec<SplatSurface>,
     /// Receiver frame: tangent, bitangent, normal.
@@ -406,7 +410,7 @@ pub struct SphereBuffer {
 /// One shared texel's first-order parallax ([`SphereBuffer::finish`]): a receiver at
 /// centre + δ sees there what the centre sees `dual·δ`/s texels away along each of the
 /// map's axes (s the depth), so about E + (`dual·δ`)·ΔE/s, ΔE a difference to a
-/// neighbour and s the mean depth of the two texels (the one's where the other is empty).
+/// neighbour and s the nearer depth of the two texels.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Parallax {
     /// The world duals of the texel's steps along i and j ([`Layout::texel_dual`]).
@@ -466,20 +470,24 @@ impl SphereBuffer {
     /// shift times, per axis, the mean of its differences to its two neighbours where
     /// both hold something (central), else the difference toward the neighbour the
     /// shift points to (upwind: the lookup at the shifted direction, linear between the
-    /// two texels); each difference over the mean of its two texels' depths, or the one
-    /// texel's where the other holds nothing. (Over the nearer of the two, as Ward and
-    /// Heckbert's cell boundary, the shift came out too large where depth changes fast
-    /// between texels, at grazing angles: the Cornell box's factorized render differed
-    /// from the per-receiver one by 1.98 % per pixel, 1.74 % with the mean, Cornell
-    /// 256², 4 spp; flicker 0.0415 → 0.0412; the slope of a room's gradient 1.877 →
-    /// 1.854 against 1.739 fine. But at a silhouette against a far background the
-    /// nearer depth is the right one, and the mean moves the edge too slowly; no test
-    /// covers that case yet. Telling the two apart by the depths' ratio lost most of
-    /// the gain, 1.91 % with the nearer depth beyond 1.5×; by whether the two texels'
-    /// surfaces are one is untried.) Upwind beside empty texels, an
-    /// outline against nothing moves as far as it should (central differences moved it
-    /// half as far), and an item smaller than a texel grows into its empty neighbours as
-    /// the receiver nears it (they look toward it). Without the parallax the far field
+    /// two texels); each difference over the nearer of its two texels' depths, as Ward
+    /// and Heckbert's cell boundary, where a texel's depth is the coverage-weighted mean
+    /// distance of its nearest surface's splats (`front_depth_sum`), the depth at which
+    /// that surface crosses the texel. The texel's `depth`, its nearest splat's, lies
+    /// short of that wherever a surface spans depths within a texel (a slant, a
+    /// cluster's extent), and over it the shift came out too large: a room's gradient
+    /// sloped 6.7 % too steeply for a receiver off the centre (1.855 against 1.739 for a
+    /// fine gather; 1.750 now). Dividing by the mean of the two texels' depths made up
+    /// for that on slants (the Cornell box's factorized render differed from the
+    /// per-receiver one by 1.98 % per pixel with the nearer, 1.74 % with the mean, and
+    /// 1.73 % now, 256², 4 spp) but moved a silhouette against a far background a
+    /// quarter too slowly (a patch before a ceiling: slope −0.411 against −0.541 fine;
+    /// −0.505 now); with the coverage-weighted depth the mean did worse than the nearer
+    /// (1.82 %), and so did the mean within one surface with the nearer across an
+    /// outline (1.75 %). Upwind beside empty texels, an outline against nothing moves
+    /// as far as it should (central differences moved it half as far), and an item
+    /// smaller than a texel grows into its empty neighbours as the receiver nears it
+    /// (they look toward it). Without the parallax the far field
     /// is seen from the centre by every receiver of the cluster: a ramp of error across
     /// each cluster, which shows as blocks and changes from frame to frame.
     ///
@@ -495,7 +503,9 @@ impl SphereBuffer {
             self.scratch.clear();
             self.scratch.extend((0..n).map(|t| {
                 let texel = &half.texels[t];
-                let depth = if texel.occlusion > 0.0 {
+                let depth = if texel.occlusion > 0.0 && texel.coverage > 0.0 {
+                    half.front_depth_sum[t] / texel.coverage
+                } else if texel.occlusion > 0.0 {
                     texel.depth
                 } else if texel.occlusion2 > 0.0 {
                     texel.depth2
@@ -506,13 +516,11 @@ impl SphereBuffer {
                 (energy, cover, depth)
             }));
             let scratch = &self.scratch;
-            // The change of energy and cover from texel `a` to its neighbour `b`, over
-            // their mean depth (the finite one's beside an empty texel); none without a
-            // neighbour.
+            // The change of energy and cover from texel `a` to its neighbour `b`, over the
+            // nearer of their depths; none without a neighbour.
             let step = |a: usize, b: Option<usize>| {
                 let Some(b) = b else { return (Rgb::ZERO, 0.0) };
-                let (sa, sb) = (scratch[a].2, scratch[b].2);
-                let s = if sa.is_finite() && sb.is_finite() { 0.5 * (sa + sb) } else { sa.min(sb) };
+                let s = scratch[a].2.min(scratch[b].2);
                 if s.is_finite() && s > 0.0 {
                     ((scratch[b].0 - scratch[a].0) / s, (scratch[b].1 - scratch[a].1) / s)
                 } else {
@@ -678,6 +686,7 @@ impl Microbuffer {
             res,
             texels: vec![Texel::EMPTY; n],
             front: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0, disk_radius: 0.0 }; n],
+            front_depth_sum: vec![0.0; n],
             front2: vec![SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0, disk_radius: 0.0 }; n],
             frame: [Vec3::X, Vec3::Y, Vec3::Z],
             stack: Vec::new(),
@@ -1029,6 +1038,7 @@ impl Microbuffer {
             self.texels[t].coverage += a;
             self.texels[t].occlusion += o;
             self.texels[t].depth = self.texels[t].depth.min(z);
+            self.front_depth_sum[t] += a * z;
             return;
         }
         // Nearer by the planes where they decide (module doc), else by the distances; a
@@ -1172,6 +1182,7 @@ impl Microbuffer {
         let x = &mut self.texels[t];
         (x.depth, x.radiance, x.coverage, x.occlusion) = (z, a * l, a, o);
         self.front[t] = *surface;
+        self.front_depth_sum[t] = a * z;
     }
 
     #[inline]
@@ -1413,6 +1424,7 @@ mod tests {
                 texel.coverage = 1.0;
                 texel.radiance = Rgb::new(t as f32, k as f32, 1.0);
                 texel.depth = 2.0 + t as f32;
+                half.front_depth_sum[t] = texel.depth;
             }
         }
     }
@@ -1487,7 +1499,9 @@ mod tests {
         let mut shared = SphereBuffer::new(16);
         let (centre, axis) = (Vec3::new(0.2, 0.1, -0.3), Vec3::Z);
         shared.reset(centre, axis);
-        for (t, texel) in shared.halves[0].texels.iter_mut().enumerate() {
+        let half = &mut shared.halves[0];
+        half.front_depth_sum.fill(1.0);
+        for (t, texel) in half.texels.iter_mut().enumerate() {
             texel.occlusion = 1.0;
             texel.coverage = 1.0;
             texel.depth = 1.0;
