@@ -654,9 +654,11 @@ mod tests {
         // hemisphere, and the parallax goes through that resampling (measured: tilted
         // 1.646 against 1.647, facing up 1.653 against 1.739: resampled, the receiver
         // facing up loses 5 % of the slope it has from a cut of its own; the cause is
-        // not isolated). Each member's irradiance must be
-        // its own normal's (tilted 3.90 against 3.97 fine, facing up 3.15 against 3.14), a
-        // guard against a map that copies the shared texels whatever the normal.
+        // not isolated). Each member's irradiance must be its own normal's (tilted 3.95
+        // against 3.97 fine, facing up 3.12 against 3.14; 3.90 and 3.15 before the
+        // import moved each texel's light by where its centre falls in the shared
+        // texel), a guard against a map that copies the shared texels whatever the
+        // normal.
         let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
         let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();
@@ -679,6 +681,37 @@ mod tests {
             assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
             assert!((member_x / fine_x - 1.0).abs() < 0.15, "normal {normal}, along x: {member_x} against {fine_x}");
             assert!(member_y.abs() < 0.05 * fine_x && fine_y.abs() < 0.05 * fine_x, "along y: {member_y}, {fine_y}");
+        }
+    }
+
+    #[test]
+    fn a_receiver_turned_less_than_a_texel_from_the_axis_sees_with_its_own_normal() {
+        // Two receivers at the centre of a room whose radiance grows along x, one facing
+        // up and one turned 0.1 rad toward +x: the cut's axis lies between them, 0.05 rad
+        // from each, a third of a texel at R 16. Each imports the shared far field into
+        // its own hemisphere, and must get its own normal's irradiance (a fine gather's:
+        // R 48, σ 0.002). Measured (member, fine): turned 3.335, 3.353; facing up 3.104,
+        // 3.137. Taking each texel from the shared texel its centre falls in, without
+        // moving its light by where in that texel it falls, both got the axis's 3.220.
+        let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
+        let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
+        let view = tree.view();
+        let gt = GatherTree::new(&view);
+        let centre = Vec3::new(0.0, 0.0, -0.4);
+        let normals = [Vec3::Z, Vec3::new(0.1f32.sin(), 0.0, 0.1f32.cos())];
+        let at_centre: Vec<ReceiverPoint> = normals
+            .iter()
+            .map(|&normal| ReceiverPoint { position: centre, normal, view_distance: 1.0, pixel: UVec2::ZERO })
+            .collect();
+        let (members, _, fs) = gather_as_one_cluster(&gt, &at_centre);
+        assert!(fs.shared_splats > 100, "shared: {fs:?}");
+        let fine = GatherParams { max_solid_angle: 0.002, resolution: 48, ..GatherParams::default() };
+        let (fine_layout, mut fine_mb, mut gs) = (Layout::new(48), Microbuffer::new(48), GatherStats::default());
+        for (member, &normal) in members.iter().zip(&normals) {
+            let alone = gather::gather(&gt, &fine_layout, &mut fine_mb, centre, normal, &fine, &mut gs).irradiance.x;
+            let got = member.irradiance.x;
+            eprintln!("normal {normal}: member {got:.3}, fine {alone:.3}");
+            assert!((got / alone - 1.0).abs() < 0.02, "normal {normal}: {got} against {alone}");
         }
     }
 

@@ -391,6 +391,11 @@ struct ImportMap {
     key: Option<[[u32; 3]; 2]>,
     world: Vec<Vec3>,
     source: Vec<u32>,
+    /// Where each texel's centre direction falls in its source texel, in source texels
+    /// from that texel's centre along the map's i and j axes (±½ at most): the import
+    /// interpolates the shared texels to it ([`SubTexel`]). Empty where the frames are
+    /// the same (every centre on its source's).
+    fraction: Vec<[f32; 2]>,
 }
 
 /// The far field of a receiver cluster: both hemispheres of directions around its
@@ -402,6 +407,12 @@ pub struct SphereBuffer {
     /// Per texel of both halves (half · R² + index), how what it holds changes as the
     /// receiver moves off the centre ([`SphereBuffer::finish`]); none until then.
     parallax: Vec<Parallax>,
+    /// Per texel of both halves, its differences per texel of shift ([`SubTexel`]),
+    /// made only for a cut whose receivers' normals differ (`finish`'s `both_halves`):
+    /// only their imports turn the frame.
+    sub_texel: Vec<SubTexel>,
+    /// Whether `sub_texel` holds this cut's differences.
+    sub_texel_made: bool,
     /// Each texel's energy, covered share and depth, for `finish` (kept to reuse the
     /// allocation).
     scratch: Vec<(Rgb, f32, f32)>,
@@ -429,6 +440,27 @@ struct Parallax {
     inverse_seen: Rgb,
 }
 
+/// One shared texel's differences to its neighbours per texel of shift, as in
+/// [`Parallax`] but not over a depth: an import whose frame is turned from the shared
+/// one ([`Microbuffer::import`]) finds each of its texels' centre directions up to half
+/// a texel off the centre of the shared texel it takes, and moves the texel's light by
+/// that fraction, to first order, as the parallax moves it by a receiver's offset.
+/// Taking the nearest texel alone, a receiver turned less than half a texel from the
+/// shared axis saw the far field as the axis does: in a room lit unevenly, two
+/// receivers 0.1 rad apart both got the irradiance of their cluster's axis between
+/// them (3.220, against 3.353 and 3.137 for fine gathers; 3.335 and 3.104 now). On
+/// Sponza's atrium (640×360, 4 spp, curved columns and arches) the default render's
+/// indirect layer moved closer to the per-receiver one (mean relative difference 1.48
+/// → 1.39 %; 11.58 → 11.57 % against the path tracer), for 0.5 % more instructions on
+/// the Cornell box (cachegrind, 96², 4 spp, factorized; its flat walls hardly turn).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct SubTexel {
+    up: [Rgb; 2],
+    down: [Rgb; 2],
+    cover_up: [f32; 2],
+    cover_down: [f32; 2],
+}
+
 /// Below this a texel's energy in a colour is taken as none: the change goes nowhere
 /// (a gain over a subnormal energy could overflow).
 const SEEN_MIN: f32 = 1e-20;
@@ -448,16 +480,23 @@ impl SphereBuffer {
         SphereBuffer {
             halves: [Microbuffer::new(res), Microbuffer::new(res)],
             parallax: vec![Parallax::default(); 2 * res * res],
+            sub_texel: vec![SubTexel::default(); 2 * res * res],
+            sub_texel_made: false,
             scratch: Vec::new(),
         }
     }
 
     /// Bytes of the two halves' per-texel columns at resolution `res`: each texel's
-    /// layers, its two surfaces and its parallax gradient.
+    /// layers, its two surfaces, its nearest surface's depth sum and its parallax
+    /// gradient and sub-texel differences.
     pub fn bytes(res: usize) -> usize {
         2 * res
             * res
-            * (std::mem::size_of::<Texel>() + 2 * std::mem::size_of::<SplatSurface>() + std::mem::size_of::<Parallax>())
+            * (std::mem::size_of::<Texel>()
+                + 2 * std::mem::size_of::<SplatSurface>()
+                + std::mem::size_of::<f32>()
+                + std::mem::size_of::<Parallax>()
+                + std::mem::size_of::<SubTexel>())
     }
 
     /// Once everything shared is splatted: each texel's first-order parallax, how what it
@@ -492,12 +531,15 @@ impl SphereBuffer {
     /// each cluster, which shows as blocks and changes from frame to frame.
     ///
     /// With `both_halves` false, the second half (below the axis's horizon) keeps no
-    /// parallax: receivers whose normal is the axis (a flat cluster's) never look there,
-    /// and those within rounding of it only in texels at their horizon.
+    /// parallax, and no texel its sub-texel differences ([`SubTexel`]): receivers whose
+    /// normal is the axis (a flat cluster's) never look there and import texel for
+    /// texel, and those within rounding of it only look there in texels at their
+    /// horizon.
     pub fn finish(&mut self, layout: &Layout, both_halves: bool) {
         let res = self.halves[0].res;
         let n = res * res;
         debug_assert_eq!(layout.res, res, "a layout of another resolution");
+        self.sub_texel_made = both_halves;
         for k in 0..1 + usize::from(both_halves) {
             let half = &self.halves[k];
             self.scratch.clear();
@@ -517,14 +559,16 @@ impl SphereBuffer {
             }));
             let scratch = &self.scratch;
             // The change of energy and cover from texel `a` to its neighbour `b`, over the
-            // nearer of their depths; none without a neighbour.
-            let step = |a: usize, b: Option<usize>| {
+            // nearer of their depths if `per_depth`; none without a neighbour, or where
+            // neither holds a surface.
+            let step = |a: usize, b: Option<usize>, per_depth: bool| {
                 let Some(b) = b else { return (Rgb::ZERO, 0.0) };
                 let s = scratch[a].2.min(scratch[b].2);
-                if s.is_finite() && s > 0.0 {
-                    ((scratch[b].0 - scratch[a].0) / s, (scratch[b].1 - scratch[a].1) / s)
-                } else {
-                    (Rgb::ZERO, 0.0)
+                let (de, dc) = (scratch[b].0 - scratch[a].0, scratch[b].1 - scratch[a].1);
+                match (s.is_finite() && s > 0.0, per_depth) {
+                    (false, _) => (Rgb::ZERO, 0.0),
+                    (true, true) => (de / s, dc / s),
+                    (true, false) => (de, dc),
                 }
             };
             for j in 0..res {
@@ -533,8 +577,8 @@ impl SphereBuffer {
                     // At the map's rim (the horizon) the one difference there is continues
                     // past it, as if the neighbour beyond had the same slope.
                     let holds = |u: Option<usize>| u.is_some_and(|u| scratch[u].1 > 0.0);
-                    let axis = |ahead: Option<usize>, behind: Option<usize>| {
-                        let (mut a, mut b) = (step(t, ahead), step(t, behind));
+                    let axis = |ahead: Option<usize>, behind: Option<usize>, per_depth: bool| {
+                        let (mut a, mut b) = (step(t, ahead, per_depth), step(t, behind, per_depth));
                         if ahead.is_none() {
                             a = (-b.0, -b.1);
                         } else if behind.is_none() {
@@ -552,8 +596,22 @@ impl SphereBuffer {
                             (a, (-b.0, -b.1))
                         }
                     };
-                    let (up_i, down_i) = slopes(axis((i + 1 < res).then_some(t + 1), (i > 0).then(|| t - 1)));
-                    let (up_j, down_j) = slopes(axis((j + 1 < res).then_some(t + res), (j > 0).then(|| t - res)));
+                    let (along_i, along_j) = (
+                        ((i + 1 < res).then_some(t + 1), (i > 0).then(|| t - 1)),
+                        ((j + 1 < res).then_some(t + res), (j > 0).then(|| t - res)),
+                    );
+                    let (up_i, down_i) = slopes(axis(along_i.0, along_i.1, true));
+                    let (up_j, down_j) = slopes(axis(along_j.0, along_j.1, true));
+                    if both_halves {
+                        let (sub_up_i, sub_down_i) = slopes(axis(along_i.0, along_i.1, false));
+                        let (sub_up_j, sub_down_j) = slopes(axis(along_j.0, along_j.1, false));
+                        self.sub_texel[k * n + t] = SubTexel {
+                            up: [sub_up_i.0, sub_up_j.0],
+                            down: [sub_down_i.0, sub_down_j.0],
+                            cover_up: [sub_up_i.1, sub_up_j.1],
+                            cover_down: [sub_down_i.1, sub_down_j.1],
+                        };
+                    }
                     let seen = scratch[t].0;
                     self.parallax[k * n + t] = Parallax {
                         dual: layout.texel_dual[t].map(|d| half.to_world(d)),
@@ -579,6 +637,7 @@ impl SphereBuffer {
         self.halves[0].reset(centre, axis);
         self.halves[1].reset(centre, -axis);
         self.parallax.fill(Parallax::default());
+        self.sub_texel_made = false;
     }
 
     /// The axis of the first half.
@@ -729,8 +788,10 @@ impl Microbuffer {
     /// shares ([`SphereBuffer`]), seen from a receiver near its centre. Each texel takes
     /// the shared texel its centre direction falls in (both maps have texels of 2π/R² sr,
     /// so a texel's energy carries over), its light changed by the texel's parallax
-    /// gradient for the receiver's offset from the centre ([`SphereBuffer::finish`]);
-    /// depths shift by the offset along the direction.
+    /// gradient for the receiver's offset from the centre ([`SphereBuffer::finish`])
+    /// and, where the receiver's frame is turned from the shared one, by where in that
+    /// texel its centre falls ([`SubTexel`]); depths shift by the offset along the
+    /// direction.
     pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
         debug_assert_eq!(shared.halves[0].res, self.res, "a shared far field of another resolution");
         let (t, b) = orthonormal_basis(normal);
@@ -746,6 +807,8 @@ impl Microbuffer {
         let n = self.res * self.res;
         let offset = origin - shared.centre();
         let map = &self.import_maps[slot];
+        // Whether this import turns the frame and the cut has the differences for it.
+        let turned = shared.sub_texel_made && map.fraction.len() == map.source.len();
         for (t, (&src, world)) in map.source.iter().zip(&map.world).enumerate() {
             let (k, s) = (src as usize / n, src as usize % n);
             let half = &shared.halves[k];
@@ -766,6 +829,12 @@ impl Microbuffer {
                 let up = a > 0.0;
                 change += if up { p.up[axis] } else { p.down[axis] } * a;
                 cover += if up { p.cover_up[axis] } else { p.cover_down[axis] } * a;
+                if turned {
+                    // Where this texel's centre lies in the shared one.
+                    let (f, sub) = (map.fraction[t][axis], &shared.sub_texel[src as usize]);
+                    change += if f > 0.0 { sub.up[axis] } else { sub.down[axis] } * f;
+                    cover += if f > 0.0 { sub.cover_up[axis] } else { sub.cover_down[axis] } * f;
+                }
             }
             // No surface in the texel (the parallax leaves the coverages of any as they are).
             let no_surface = texel.occlusion == 0.0 && texel.occlusion2 == 0.0;
@@ -823,6 +892,7 @@ impl Microbuffer {
         let mut map = std::mem::take(&mut self.import_maps[slot]);
         map.world.clear();
         map.source.clear();
+        map.fraction.clear();
         // With the receiver's normal the shared axis, the frames are the same and each
         // texel centre falls in the same texel of the first half (half a texel from any
         // border, far beyond rounding): no need to map it.
@@ -838,6 +908,7 @@ impl Microbuffer {
             let uv = hemisphere_to_square(shared.halves[k].to_local(world)) * res;
             let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
             map.source.push((k * n + j * self.res + i) as u32);
+            map.fraction.push([(uv.x - (i as f32 + 0.5)).clamp(-0.5, 0.5), (uv.y - (j as f32 + 0.5)).clamp(-0.5, 0.5)]);
         }
         map.key = Some(key);
         self.import_maps[slot] = map;
