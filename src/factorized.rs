@@ -38,14 +38,16 @@
 //!   frontier as it is.
 //!
 //! **Per receiver** ([`gather_cluster`]): the receiver's microbuffer starts as the shared
-//! far field resampled into its hemisphere ([`Microbuffer::import`]), then the frontier
-//! nodes are traversed for it exactly as [`gather::traverse`] does, splatting on top with
-//! the usual depth test, and the buffer is integrated with the receiver's cosine. The
-//! price of sharing: the far field is seen from c, not from the receiver, so each far
-//! splat's direction is off by up to ε radians and its solid angle by up to about 2ε
-//! (the receiver is nearer or farther by up to ρ). Uncorrected, that is a ramp of
-//! error across every cluster, which shows as blocks and moves from frame to frame.
-//! The import corrects it to first order with each shared texel's parallax
+//! far field resampled into its hemisphere ([`Microbuffer::import`]: each texel takes
+//! the shared texel its centre falls in, its light moved to first order by where in
+//! that texel the centre falls where the receiver's normal is turned from the axis),
+//! then the frontier nodes are traversed for it exactly as [`gather::traverse`] does,
+//! splatting on top with the usual depth test, and the buffer is integrated with the
+//! receiver's cosine. The price of sharing: the far field is seen from c, not from the
+//! receiver, so each far splat's direction is off by up to ε radians and its solid
+//! angle by up to about 2ε (the receiver is nearer or farther by up to ρ). Uncorrected,
+//! that is a ramp of error across every cluster, which shows as blocks and moves from
+//! frame to frame. The import corrects it to first order with each shared texel's parallax
 //! ([`SphereBuffer::finish`], after Ward and Heckbert's translational irradiance
 //! gradients): what the receiver at c + δ sees in direction ω is what c sees at
 //! ω + δ⊥/s, s the depth there, so each texel's light changes by its differences to
@@ -66,7 +68,7 @@
 //! 0.0420 → 0.0413 by default; Sponza 11.60 → 11.58 %). A texel's depth there is where
 //! its nearest surface crosses it (the coverage-weighted mean distance of that
 //! surface's splats), not its nearest splat's, which overstated the shift wherever a
-//! surface spans depths within a texel: a room's gradient sloped 6.7 % too steeply off
+//! surface spans depths within a texel: a room's gradient sloped 7.9 % too steeply off
 //! the centre (0.6 % now), and the Cornell box's factorized render differed from the
 //! per-receiver one by 1.98 % per pixel (1.73 % now, 256², 4 spp; Cornell 512² 1.49 →
 //! 1.47 % factorized and by default, flicker 0.0415 → 0.0412 and 0.0413 → 0.0411,
@@ -653,8 +655,9 @@ mod tests {
         // axis is their mean, so each resamples the shared far field into its own
         // hemisphere, and the parallax goes through that resampling (measured: tilted
         // 1.646 against 1.647, facing up 1.653 against 1.739: resampled, the receiver
-        // facing up loses 5 % of the slope it has from a cut of its own; the cause is
-        // not isolated). Each member's irradiance must be its own normal's (tilted 3.95
+        // facing up gets 5 % less slope than from a cut of its own: 1.754 with the
+        // texels' nearest splats' depths, and why their surfaces' mean depths lower it
+        // here but not there is not understood). Each member's irradiance must be its own normal's (tilted 3.95
         // against 3.97 fine, facing up 3.12 against 3.14; 3.90 and 3.15 before the
         // import moved each texel's light by where its centre falls in the shared
         // texel), a guard against a map that copies the shared texels whatever the
@@ -679,7 +682,10 @@ mod tests {
                 "cut for {cut_normals:?}, normal {normal}: irradiance {member_irradiance:.3}, fine {fine_irradiance:.3}; slope along x: member {member_x:.3}, fine {fine_x:.3}; along y: {member_y:.3}, {fine_y:.3}"
             );
             assert!(fine_x > 1.0, "the room brightens along x: {fine_x}");
-            assert!((member_x / fine_x - 1.0).abs() < 0.15, "normal {normal}, along x: {member_x} against {fine_x}");
+            // From a cut of its own the receiver's slope is the fine one's to 0.6 % (7.9 %
+            // with the texels' nearest splats' depths); resampled, within 15 %.
+            let bound = if cut_normals.len() == 1 { 0.04 } else { 0.15 };
+            assert!((member_x / fine_x - 1.0).abs() < bound, "normal {normal}, along x: {member_x} against {fine_x}");
             assert!(member_y.abs() < 0.05 * fine_x && fine_y.abs() < 0.05 * fine_x, "along y: {member_y}, {fine_y}");
         }
     }

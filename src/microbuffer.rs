@@ -361,7 +361,9 @@ pub struct Microbuffer {
     front: Vec<SplatSurface>,
     /// Σ a·z over the nearest surface's splats of each texel: over its coverage c₁, the
     /// depth at which that surface lies in the texel (the texel's `depth` is its nearest
-    /// splat's), for the shared far field's parallax ([`SphereBuffer::finish`]).
+    /// splat's), for the shared far field's parallax ([`SphereBuffer::finish`]). Kept
+    /// for what is splatted; an import does not carry it over, so in a receiver's
+    /// buffer it is meaningless (and never read).
     front_depth_sum: Vec<f32>,
     /// The second-nearest surface of each texel.
     front2: Vec<SplatSurface>,
@@ -515,9 +517,9 @@ impl SphereBuffer {
     /// that surface crosses the texel. The texel's `depth`, its nearest splat's, lies
     /// short of that wherever a surface spans depths within a texel (a slant, a
     /// cluster's extent), and over it the shift came out too large: a room's gradient
-    /// sloped 6.7 % too steeply for a receiver off the centre (1.855 against 1.739 for a
-    /// fine gather; 1.750 now). Dividing by the mean of the two texels' depths made up
-    /// for that on slants (the Cornell box's factorized render differed from the
+    /// sloped 7.9 % too steeply for a receiver off the centre (1.877 against 1.739 for a
+    /// fine gather; 1.855 with the mean below; 1.750 now). Dividing by the mean of the
+    /// two texels' depths made up for that on slants (the Cornell box's factorized render differed from the
     /// per-receiver one by 1.98 % per pixel with the nearer, 1.74 % with the mean, and
     /// 1.73 % now, 256², 4 spp) but moved a silhouette against a far background a
     /// quarter too slowly (a patch before a ceiling: slope −0.411 against −0.541 fine;

@@ -642,10 +642,10 @@ fn neighbour_mean(
 }
 
 /// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
-/// take [`SphereBuffer::bytes`], 488·R² (125 kB at R 16; and 20·R² of scratch once cut),
-/// so a tile keeps up to 33 cuts at R 16 (it makes about 9), 2 at R 64, and always at
+/// take [`SphereBuffer::bytes`], 624·R² (160 kB at R 16; and 20·R² of scratch once cut),
+/// so a tile keeps up to 32 cuts at R 16 (it makes about 9), 2 at R 64, and always at
 /// least one.
-const KEPT_CUT_BYTES: usize = 4 << 20;
+const KEPT_CUT_BYTES: usize = 5 << 20;
 
 /// Gathers the receivers `w.to_gather` names into their places in `w.results`: each
 /// alone, or in clusters when factorized. A receiver inside one of the tile's kept cuts
