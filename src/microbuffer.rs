@@ -533,7 +533,7 @@ impl SphereBuffer {
     /// each cluster, which shows as blocks and changes from frame to frame.
     ///
     /// With `both_halves` false, the second half (below the axis's horizon) keeps no
-    /// parallax, and no texel its sub-texel differences ([`SubTexel`]): receivers whose
+    /// parallax, and no texel its sub-texel differences (`SubTexel`): receivers whose
     /// normal is the axis (a flat cluster's) never look there and import texel for
     /// texel, and those within rounding of it only look there in texels at their
     /// horizon.
@@ -792,7 +792,7 @@ impl Microbuffer {
     /// so a texel's energy carries over), its light changed by the texel's parallax
     /// gradient for the receiver's offset from the centre ([`SphereBuffer::finish`])
     /// and, where the receiver's frame is turned from the shared one, by where in that
-    /// texel its centre falls ([`SubTexel`]); depths shift by the offset along the
+    /// texel its centre falls (`SubTexel`); depths shift by the offset along the
     /// direction.
     pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
         debug_assert_eq!(shared.halves[0].res, self.res, "a shared far field of another resolution");
