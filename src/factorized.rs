@@ -657,11 +657,11 @@ mod tests {
         // 1.646 against 1.647, facing up 1.653 against 1.739: resampled, the receiver
         // facing up gets 5 % less slope than from a cut of its own: 1.754 with the
         // texels' nearest splats' depths, and why their surfaces' mean depths lower it
-        // here but not there is not understood). Each member's irradiance must be its own normal's (tilted 3.95
-        // against 3.97 fine, facing up 3.12 against 3.14; 3.90 and 3.15 before the
-        // import moved each texel's light by where its centre falls in the shared
-        // texel), a guard against a map that copies the shared texels whatever the
-        // normal.
+        // here but not there is not understood). Each member's irradiance must be its
+        // own normal's (tilted 3.95 against 3.97 fine, facing up 3.12 against 3.14; 3.90
+        // and 3.15 before the import moved each texel's light by where its centre falls
+        // in the shared texel), a guard against a map that copies the shared texels
+        // whatever the normal.
         let (s, l) = room(0.04, |p| Rgb::splat(1.0 + 0.8 * p.x));
         let tree = octree::build(s.view(), &l, None, None, &TreeParams::default(), &Silent);
         let view = tree.view();

@@ -519,23 +519,23 @@ impl SphereBuffer {
     /// cluster's extent), and over it the shift came out too large: a room's gradient
     /// sloped 7.9 % too steeply for a receiver off the centre (1.877 against 1.739 for a
     /// fine gather; 1.855 with the mean below; 1.750 now). Dividing by the mean of the
-    /// two texels' depths made up for that on slants (the Cornell box's factorized render differed from the
-    /// per-receiver one by 1.98 % per pixel with the nearer, 1.74 % with the mean, and
-    /// 1.73 % now, 256², 4 spp) but moved a silhouette against a far background a
-    /// quarter too slowly (a patch before a ceiling: slope −0.411 against −0.541 fine;
-    /// −0.505 now); with the coverage-weighted depth the mean did worse than the nearer
-    /// (1.82 %), and so did the mean within one surface with the nearer across an
-    /// outline (1.75 %). Upwind beside empty texels, an outline against nothing moves
-    /// as far as it should (central differences moved it half as far), and an item
-    /// smaller than a texel grows into its empty neighbours as the receiver nears it
-    /// (they look toward it). Without the parallax the far field
-    /// is seen from the centre by every receiver of the cluster: a ramp of error across
-    /// each cluster, which shows as blocks and changes from frame to frame.
+    /// two texels' depths made up for that on slants (the Cornell box's factorized
+    /// render differed from the per-receiver one by 1.98 % per pixel with the nearer,
+    /// 1.74 % with the mean, and 1.73 % now, 256², 4 spp) but moved a silhouette
+    /// against a far background a quarter too slowly (a patch before a ceiling: slope
+    /// −0.411 against −0.541 fine; −0.505 now); with the coverage-weighted depth the
+    /// mean did worse than the nearer (1.82 %), and so did the mean within one surface
+    /// with the nearer across an outline (1.75 %). Upwind beside empty texels, an
+    /// outline against nothing moves as far as it should (central differences moved it
+    /// half as far), and an item smaller than a texel grows into its empty neighbours
+    /// as the receiver nears it (they look toward it). Without the parallax the far
+    /// field is seen from the centre by every receiver of the cluster: a ramp of error
+    /// across each cluster, which shows as blocks and changes from frame to frame.
     ///
     /// With `both_halves` false, the second half (below the axis's horizon) keeps no
-    /// parallax, and no texel its sub-texel differences (`SubTexel`): receivers whose
-    /// normal is the axis (a flat cluster's) never look there and import texel for
-    /// texel, and those within rounding of it only look there in texels at their
+    /// parallax, and neither half its sub-texel differences (`SubTexel`): receivers
+    /// whose normal is the axis (a flat cluster's) never look there and import texel
+    /// for texel, and those within rounding of it look there only in texels at their
     /// horizon.
     pub fn finish(&mut self, layout: &Layout, both_halves: bool) {
         let res = self.halves[0].res;
