@@ -428,15 +428,8 @@ pub struct SphereBuffer {
 struct Parallax {
     /// The world duals of the texel's steps along i and j ([`Layout::texel_dual`]).
     dual: [Vec3; 2],
-    /// Per axis, the energy's change per texel of shift toward the neighbour ahead
-    /// (`up`) and toward the one behind (`down`, per texel of negative shift), over the
-    /// pair's depth: the mean of both differences where both neighbours hold something
-    /// (then `up` = `down`), else the difference toward that neighbour.
-    up: [Rgb; 2],
-    down: [Rgb; 2],
-    /// The same for the covered share (what slides into an empty texel covers it).
-    cover_up: [f32; 2],
-    cover_down: [f32; 2],
+    /// The texel's differences, each over the pair's depth.
+    slopes: Slopes,
     /// 1 / the energy the centre sees (0 where it sees none), which turns the change
     /// into a gain on the layers.
     inverse_seen: Rgb,
@@ -457,10 +450,47 @@ struct Parallax {
 /// the Cornell box (cachegrind, 96², 4 spp, factorized; its flat walls hardly turn).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct SubTexel {
+    slopes: Slopes,
+}
+
+/// A texel's first-order change along each of the map's axes: per axis, the energy's
+/// change per unit of shift toward the neighbour ahead (`up`) and toward the one
+/// behind (`down`, per unit of negative shift): the mean of both differences where
+/// both neighbours hold something (then `up` = `down`), else the difference toward
+/// that neighbour; and the same for the covered share (what slides into an empty
+/// texel covers it). The unit is a texel for [`SubTexel`], a texel times the pair's
+/// depth for [`Parallax`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Slopes {
     up: [Rgb; 2],
     down: [Rgb; 2],
     cover_up: [f32; 2],
     cover_down: [f32; 2],
+}
+
+/// A change of a texel's energy and of its covered share.
+type Change = (Rgb, f32);
+
+impl Slopes {
+    /// From each axis's slopes up and down.
+    fn of(i: [Change; 2], j: [Change; 2]) -> Self {
+        Slopes {
+            up: [i[0].0, j[0].0],
+            down: [i[1].0, j[1].0],
+            cover_up: [i[0].1, j[0].1],
+            cover_down: [i[1].1, j[1].1],
+        }
+    }
+
+    /// The change of energy and cover for a shift `by` along `axis`.
+    #[inline]
+    fn along(&self, axis: usize, by: f32) -> Change {
+        if by > 0.0 {
+            (self.up[axis] * by, self.cover_up[axis] * by)
+        } else {
+            (self.down[axis] * by, self.cover_down[axis] * by)
+        }
+    }
 }
 
 /// Below this a texel's energy in a colour is taken as none: the change goes nowhere
@@ -561,17 +591,17 @@ impl SphereBuffer {
             }));
             let scratch = &self.scratch;
             // The change of energy and cover from texel `a` to its neighbour `b`, over the
-            // nearer of their depths if `per_depth`; none without a neighbour, or where
+            // nearer of their depths and as it is; none without a neighbour, or where
             // neither holds a surface.
-            let step = |a: usize, b: Option<usize>, per_depth: bool| {
-                let Some(b) = b else { return (Rgb::ZERO, 0.0) };
+            let step = |a: usize, b: Option<usize>| {
+                let none = [(Rgb::ZERO, 0.0); 2];
+                let Some(b) = b else { return none };
                 let s = scratch[a].2.min(scratch[b].2);
-                let (de, dc) = (scratch[b].0 - scratch[a].0, scratch[b].1 - scratch[a].1);
-                match (s.is_finite() && s > 0.0, per_depth) {
-                    (false, _) => (Rgb::ZERO, 0.0),
-                    (true, true) => (de / s, dc / s),
-                    (true, false) => (de, dc),
+                if !(s.is_finite() && s > 0.0) {
+                    return none;
                 }
+                let (de, dc) = (scratch[b].0 - scratch[a].0, scratch[b].1 - scratch[a].1);
+                [(de / s, dc / s), (de, dc)]
             };
             for j in 0..res {
                 for i in 0..res {
@@ -579,48 +609,39 @@ impl SphereBuffer {
                     // At the map's rim (the horizon) the one difference there is continues
                     // past it, as if the neighbour beyond had the same slope.
                     let holds = |u: Option<usize>| u.is_some_and(|u| scratch[u].1 > 0.0);
-                    let axis = |ahead: Option<usize>, behind: Option<usize>, per_depth: bool| {
-                        let (mut a, mut b) = (step(t, ahead, per_depth), step(t, behind, per_depth));
+                    let neg = |d: Change| (-d.0, -d.1);
+                    // The differences ahead and behind, over depth and as they are.
+                    let axis = |ahead: Option<usize>, behind: Option<usize>| {
+                        let (mut a, mut b) = (step(t, ahead), step(t, behind));
                         if ahead.is_none() {
-                            a = (-b.0, -b.1);
+                            a = b.map(neg);
                         } else if behind.is_none() {
-                            b = (-a.0, -a.1);
+                            b = a.map(neg);
                         }
                         let smooth = (ahead.is_none() || holds(ahead)) && (behind.is_none() || holds(behind));
                         (a, b, smooth)
                     };
-                    // Per texel of shift up and down the axis: central where smooth.
-                    let slopes = |(a, b, smooth): ((Rgb, f32), (Rgb, f32), bool)| {
-                        if smooth {
-                            let mean = ((a.0 - b.0) * 0.5, (a.1 - b.1) * 0.5);
-                            (mean, mean)
+                    // Per unit of shift up and down the axis ([`Slopes`]), from the
+                    // differences over depth (m = 0) or as they are (1): central where
+                    // smooth.
+                    let slopes = |(a, b, smooth): &([Change; 2], [Change; 2], bool), m: usize| {
+                        if *smooth {
+                            let mean = ((a[m].0 - b[m].0) * 0.5, (a[m].1 - b[m].1) * 0.5);
+                            [mean, mean]
                         } else {
-                            (a, (-b.0, -b.1))
+                            [a[m], neg(b[m])]
                         }
                     };
-                    let (along_i, along_j) = (
-                        ((i + 1 < res).then_some(t + 1), (i > 0).then(|| t - 1)),
-                        ((j + 1 < res).then_some(t + res), (j > 0).then(|| t - res)),
-                    );
-                    let (up_i, down_i) = slopes(axis(along_i.0, along_i.1, true));
-                    let (up_j, down_j) = slopes(axis(along_j.0, along_j.1, true));
+                    let along_i = axis((i + 1 < res).then_some(t + 1), (i > 0).then(|| t - 1));
+                    let along_j = axis((j + 1 < res).then_some(t + res), (j > 0).then(|| t - res));
                     if both_halves {
-                        let (sub_up_i, sub_down_i) = slopes(axis(along_i.0, along_i.1, false));
-                        let (sub_up_j, sub_down_j) = slopes(axis(along_j.0, along_j.1, false));
-                        self.sub_texel[k * n + t] = SubTexel {
-                            up: [sub_up_i.0, sub_up_j.0],
-                            down: [sub_down_i.0, sub_down_j.0],
-                            cover_up: [sub_up_i.1, sub_up_j.1],
-                            cover_down: [sub_down_i.1, sub_down_j.1],
-                        };
+                        let slopes = Slopes::of(slopes(&along_i, 1), slopes(&along_j, 1));
+                        self.sub_texel[k * n + t] = SubTexel { slopes };
                     }
                     let seen = scratch[t].0;
                     self.parallax[k * n + t] = Parallax {
                         dual: layout.texel_dual[t].map(|d| half.to_world(d)),
-                        up: [up_i.0, up_j.0],
-                        down: [down_i.0, down_j.0],
-                        cover_up: [up_i.1, up_j.1],
-                        cover_down: [down_i.1, down_j.1],
+                        slopes: Slopes::of(slopes(&along_i, 0), slopes(&along_j, 0)),
                         inverse_seen: Rgb::from_array(
                             seen.to_array().map(|e| if e > SEEN_MIN { 1.0 / e } else { 0.0 }),
                         ),
@@ -827,15 +848,12 @@ impl Microbuffer {
             // neighbours hold something, else the one toward which the shift points.
             let (mut change, mut cover) = (Rgb::ZERO, 0.0f32);
             for axis in 0..2 {
-                let a = p.dual[axis].dot(offset);
-                let up = a > 0.0;
-                change += if up { p.up[axis] } else { p.down[axis] } * a;
-                cover += if up { p.cover_up[axis] } else { p.cover_down[axis] } * a;
+                let (de, dc) = p.slopes.along(axis, p.dual[axis].dot(offset));
+                (change, cover) = (change + de, cover + dc);
                 if turned {
                     // Where this texel's centre lies in the shared one.
-                    let (f, sub) = (map.fraction[t][axis], &shared.sub_texel[src as usize]);
-                    change += if f > 0.0 { sub.up[axis] } else { sub.down[axis] } * f;
-                    cover += if f > 0.0 { sub.cover_up[axis] } else { sub.cover_down[axis] } * f;
+                    let (de, dc) = shared.sub_texel[src as usize].slopes.along(axis, map.fraction[t][axis]);
+                    (change, cover) = (change + de, cover + dc);
                 }
             }
             // No surface in the texel (the parallax leaves the coverages of any as they are).
