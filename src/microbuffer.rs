@@ -378,6 +378,88 @@ pub struct Microbuffer {
     import_maps: Vec<ImportMap>,
     /// Which of `import_maps` the next new map replaces (round robin).
     import_next: usize,
+    /// Whether the buffer holds an import ([`Microbuffer::import`]): then each texel is
+    /// taken from `source` only when a splat first lands on it (`lazy`).
+    importing: bool,
+    /// Per texel of an import, its shared texel and the change the import makes to it.
+    lazy: Vec<LazyTexel>,
+    /// The imported texels that splats landed on, in the order they did.
+    owned: Vec<u32>,
+    /// The last import's map slot and the receiver's offset from the shared centre.
+    import_slot: usize,
+    import_offset: Vec3,
+    /// A copy of the shared far field the last import read (made once per cut, not per
+    /// receiver).
+    source: ImportSource,
+}
+
+/// What a receiver's buffer keeps of the shared far field it imports: both halves'
+/// layers and surfaces, and each shared texel's composite ([`SphereBuffer::finish`]),
+/// under the id of the cut they came from.
+#[derive(Clone, Debug, Default)]
+struct ImportSource {
+    id: u64,
+    /// Which halves are copied (a flat cut's receivers read the first alone).
+    copied: [bool; 2],
+    texels: Vec<Texel>,
+    front: Vec<SplatSurface>,
+    front2: Vec<SplatSurface>,
+    composite: Vec<(Rgb, f32)>,
+}
+
+impl ImportSource {
+    /// Copies half `k` of `shared` (once per cut: its receivers come in a row).
+    fn copy_half(&mut self, shared: &SphereBuffer, k: usize) {
+        let half = &shared.halves[k];
+        let n = half.texels.len();
+        for column in [&mut self.front, &mut self.front2] {
+            column.resize(2 * n, SplatSurface { point: Vec3::ZERO, normal: Vec3::Z, tolerance: 0.0, disk_radius: 0.0 });
+        }
+        self.texels.resize(2 * n, Texel::EMPTY);
+        self.composite.resize(2 * n, (Rgb::ZERO, 0.0));
+        let range = k * n..(k + 1) * n;
+        self.texels[range.clone()].copy_from_slice(&half.texels);
+        self.front[range.clone()].copy_from_slice(&half.front);
+        self.front2[range.clone()].copy_from_slice(&half.front2);
+        if k == 0 || shared.sub_texel_made {
+            self.composite[range].copy_from_slice(&shared.composite[k * n..(k + 1) * n]);
+        } else {
+            // `finish` composites the second half only for a cut that looks there.
+            for (t, c) in self.composite[range].iter_mut().enumerate() {
+                *c = half.composite(t);
+            }
+        }
+        self.copied[k] = true;
+    }
+}
+
+/// One texel of an import, until a splat lands on it: which shared texel it takes and
+/// how the import changes that texel's light ([`Microbuffer::import`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct LazyTexel {
+    /// The shared texel (half · R² + index).
+    source: u32,
+    state: LazyState,
+    /// Whether the texel is the shared one with `slide` slid into it (an empty shared
+    /// texel), rather than the shared one's light times `gain`.
+    slides: bool,
+    /// The gain on every layer's light, or for a texel that slides, the energy slid in.
+    gain: Rgb,
+    /// For a texel that slides, the covered share slid in.
+    slide_cover: f32,
+}
+
+const _: () = assert!(std::mem::size_of::<LazyTexel>() == 24);
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LazyState {
+    /// Its layers are not in `texels` yet; it integrates as the shared texel changed.
+    Pending,
+    /// Its layers are in `texels` (a splatted neighbour's composite reads them), but
+    /// nothing was splatted on it: it still integrates as the shared texel changed.
+    Read,
+    /// A splat landed on it: its layers are its own, composited as any texel's.
+    Own,
 }
 
 /// How many import maps a buffer keeps: a cluster's receivers see up to three faces'
@@ -398,6 +480,8 @@ struct ImportMap {
     /// interpolates the shared texels to it ([`SubTexel`]). Empty where the frames are
     /// the same (every centre on its source's).
     fraction: Vec<[f32; 2]>,
+    /// Whether any texel takes a texel of the second half.
+    reads_second_half: bool,
 }
 
 /// The far field of a receiver cluster: both hemispheres of directions around its
@@ -418,7 +502,16 @@ pub struct SphereBuffer {
     /// Each texel's energy, covered share and depth, for `finish` (kept to reuse the
     /// allocation).
     scratch: Vec<(Rgb, f32, f32)>,
+    /// Per texel of both halves, its energy and covered share ([`Microbuffer::composite`]),
+    /// for imports to integrate the texels no splat of theirs lands on.
+    composite: Vec<(Rgb, f32)>,
+    /// Which finished cut the buffer holds: a number no other `finish` in the process
+    /// gives (0 before the first), by which a receiver's buffer knows it has a copy.
+    id: u64,
 }
+
+/// The last id a [`SphereBuffer::finish`] gave out.
+static LAST_CUT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// One shared texel's first-order parallax ([`SphereBuffer::finish`]): a receiver at
 /// centre + δ sees there what the centre sees `dual·δ`/s texels away along each of the
@@ -428,12 +521,17 @@ pub struct SphereBuffer {
 struct Parallax {
     /// The world duals of the texel's steps along i and j ([`Layout::texel_dual`]).
     dual: [Vec3; 2],
-    /// The texel's differences, each over the pair's depth.
+    /// The texel's differences, each over the pair's depth; where the texel holds
+    /// something, its energy's over that energy (per colour, 0 where it is none), so
+    /// that one plus the change is the gain the import puts on its layers.
     slopes: Slopes,
-    /// 1 / the energy the centre sees (0 where it sees none), which turns the change
-    /// into a gain on the layers.
-    inverse_seen: Rgb,
+    /// Whether the texel holds nothing (no surface, no rest): then what slides into it
+    /// is its light, and the slopes are as they are.
+    empty: bool,
 }
+
+// With the other per-texel columns, 640·R² bytes a shared buffer ([`SphereBuffer::bytes`]).
+const _: () = assert!(std::mem::size_of::<Parallax>() == 92);
 
 /// One shared texel's differences to its neighbours per texel of shift, as in
 /// [`Parallax`] but not over a depth: an import whose frame is turned from the shared
@@ -491,6 +589,17 @@ impl Slopes {
             (self.down[axis] * by, self.cover_down[axis] * by)
         }
     }
+
+    /// The change of energy alone for a shift `by` along `axis`.
+    #[inline]
+    fn energy_along(&self, axis: usize, by: f32) -> Rgb {
+        (if by > 0.0 { self.up[axis] } else { self.down[axis] }) * by
+    }
+
+    /// With the energy's slopes times `scale` (per colour).
+    fn energy_scaled(self, scale: Rgb) -> Self {
+        Slopes { up: self.up.map(|u| u * scale), down: self.down.map(|d| d * scale), ..self }
+    }
 }
 
 /// Below this a texel's energy in a colour is taken as none: the change goes nowhere
@@ -515,12 +624,14 @@ impl SphereBuffer {
             sub_texel: vec![SubTexel::default(); 2 * res * res],
             sub_texel_made: false,
             scratch: Vec::new(),
+            composite: vec![(Rgb::ZERO, 0.0); 2 * res * res],
+            id: 0,
         }
     }
 
     /// Bytes of the two halves' per-texel columns at resolution `res`: each texel's
-    /// layers, its two surfaces, its nearest surface's depth sum and its parallax
-    /// gradient and sub-texel differences.
+    /// layers, its two surfaces, its nearest surface's depth sum, its parallax
+    /// gradient and sub-texel differences, and its composite (640·R² in all).
     pub fn bytes(res: usize) -> usize {
         2 * res
             * res
@@ -528,7 +639,8 @@ impl SphereBuffer {
                 + 2 * std::mem::size_of::<SplatSurface>()
                 + std::mem::size_of::<f32>()
                 + std::mem::size_of::<Parallax>()
-                + std::mem::size_of::<SubTexel>())
+                + std::mem::size_of::<SubTexel>()
+                + std::mem::size_of::<(Rgb, f32)>())
     }
 
     /// Once everything shared is splatted: each texel's first-order parallax, how what it
@@ -572,6 +684,13 @@ impl SphereBuffer {
         let n = res * res;
         debug_assert_eq!(layout.res, res, "a layout of another resolution");
         self.sub_texel_made = both_halves;
+        self.id = LAST_CUT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        for k in 0..1 + usize::from(both_halves) {
+            let half = &self.halves[k];
+            for t in 0..n {
+                self.composite[k * n + t] = half.composite(t);
+            }
+        }
         for k in 0..1 + usize::from(both_halves) {
             let half = &self.halves[k];
             self.scratch.clear();
@@ -586,7 +705,7 @@ impl SphereBuffer {
                 } else {
                     f32::INFINITY
                 };
-                let (energy, cover) = half.composite(t);
+                let (energy, cover) = self.composite[k * n + t];
                 (energy, cover, depth)
             }));
             let scratch = &self.scratch;
@@ -634,17 +753,27 @@ impl SphereBuffer {
                     };
                     let along_i = axis((i + 1 < res).then_some(t + 1), (i > 0).then(|| t - 1));
                     let along_j = axis((j + 1 < res).then_some(t + res), (j > 0).then(|| t - res));
+                    let texel = &half.texels[t];
+                    let empty = texel.occlusion == 0.0
+                        && texel.occlusion2 == 0.0
+                        && texel.behind_cover == 0.0
+                        && texel.hidden_cover == 0.0;
+                    // Where the texel holds something, its change becomes a gain on its
+                    // layers: over the energy the centre sees there.
+                    let scale = match empty {
+                        true => Rgb::ONE,
+                        false => {
+                            Rgb::from_array(scratch[t].0.to_array().map(|e| if e > SEEN_MIN { 1.0 / e } else { 0.0 }))
+                        }
+                    };
                     if both_halves {
-                        let slopes = Slopes::of(slopes(&along_i, 1), slopes(&along_j, 1));
+                        let slopes = Slopes::of(slopes(&along_i, 1), slopes(&along_j, 1)).energy_scaled(scale);
                         self.sub_texel[k * n + t] = SubTexel { slopes };
                     }
-                    let seen = scratch[t].0;
                     self.parallax[k * n + t] = Parallax {
                         dual: layout.texel_dual[t].map(|d| half.to_world(d)),
-                        slopes: Slopes::of(slopes(&along_i, 0), slopes(&along_j, 0)),
-                        inverse_seen: Rgb::from_array(
-                            seen.to_array().map(|e| if e > SEEN_MIN { 1.0 / e } else { 0.0 }),
-                        ),
+                        slopes: Slopes::of(slopes(&along_i, 0), slopes(&along_j, 0)).energy_scaled(scale),
+                        empty,
                     };
                 }
             }
@@ -661,6 +790,7 @@ impl SphereBuffer {
         self.halves[1].reset(centre, -axis);
         self.parallax.fill(Parallax::default());
         self.sub_texel_made = false;
+        self.id = 0;
     }
 
     /// The axis of the first half.
@@ -775,11 +905,18 @@ impl Microbuffer {
             origin: Vec3::ZERO,
             import_maps: Vec::new(),
             import_next: 0,
+            importing: false,
+            lazy: Vec::new(),
+            owned: Vec::new(),
+            import_slot: 0,
+            import_offset: Vec3::ZERO,
+            source: ImportSource::default(),
         }
     }
 
     /// Clears the buffer for a receiver at `origin` with unit normal `normal`.
     pub fn reset(&mut self, origin: Vec3, normal: Vec3) {
+        self.importing = false;
         self.texels.fill(Texel::EMPTY);
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
@@ -815,8 +952,17 @@ impl Microbuffer {
     /// and, where the receiver's frame is turned from the shared one, by where in that
     /// texel its centre falls (`SubTexel`); depths shift by the offset along the
     /// direction.
+    ///
+    /// Lazily: here each texel gets only its shared texel and the change to it. A texel
+    /// that no splat of the receiver's own lands on (nine in ten of the Cornell box's)
+    /// integrates as its shared texel's composite, made once per cut, times the change;
+    /// one that a splat lands on takes its layers and surfaces first (`materialize`), as
+    /// the import made them for every texel before, at 38 % of the factorized gather's
+    /// time. The two differ only where a shared texel's layering depends on the side of
+    /// a far surface's plane the receiver is on, which the centre decides for it.
     pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
         debug_assert_eq!(shared.halves[0].res, self.res, "a shared far field of another resolution");
+        debug_assert!(shared.id != 0, "an import from a far field not finished");
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
         self.origin = origin;
@@ -827,75 +973,206 @@ impl Microbuffer {
             Some(k) => k,
             None => self.map_import(layout, shared, key),
         };
-        let n = self.res * self.res;
+        if self.source.id != shared.id {
+            self.source.id = shared.id;
+            self.source.copied = [false; 2];
+        }
+        for k in 0..1 + usize::from(self.import_maps[slot].reads_second_half) {
+            if !self.source.copied[k] {
+                self.source.copy_half(shared, k);
+            }
+        }
         let offset = origin - shared.centre();
+        self.importing = true;
+        self.import_slot = slot;
+        self.import_offset = offset;
         let map = &self.import_maps[slot];
         // Whether this import turns the frame and the cut has the differences for it.
         let turned = shared.sub_texel_made && map.fraction.len() == map.source.len();
-        for (t, (&src, world)) in map.source.iter().zip(&map.world).enumerate() {
-            let (k, s) = (src as usize / n, src as usize % n);
-            let half = &shared.halves[k];
-            let mut texel = half.texels[s];
+        self.lazy.clear();
+        self.owned.clear();
+        for (t, &src) in map.source.iter().enumerate() {
             // The parallax (SphereBuffer::finish). Where the texel holds light, a gain on
             // every layer's: its energy changes by the gradient's share, whatever mix of
             // layers it comes from, and where the near field later covers the texel, the
             // correction is hidden with what it corrects. Being first-order, the change is
             // held within ±7/8 of the texel's energy ([`PARALLAX_GAIN_MIN`]). An empty
             // texel takes what slides into it as rest; a black one (a far side) takes
-            // nothing, lest light show through it.
+            // nothing, lest light show through it. Along each axis the change is the mean
+            // of both differences where both neighbours hold something, else the one
+            // toward which the shift points, and where the frame is turned, the same for
+            // where this texel's centre lies in the shared one.
             let p = &shared.parallax[src as usize];
-            // The change along each axis: the mean of both differences where both
-            // neighbours hold something, else the one toward which the shift points.
+            let sub = &shared.sub_texel[src as usize].slopes;
+            if !p.empty {
+                let mut gain = Rgb::ONE;
+                for axis in 0..2 {
+                    gain += p.slopes.energy_along(axis, p.dual[axis].dot(offset));
+                    if turned {
+                        gain += sub.energy_along(axis, map.fraction[t][axis]);
+                    }
+                }
+                let gain = gain.clamp(Rgb::splat(PARALLAX_GAIN_MIN), Rgb::splat(2.0 - PARALLAX_GAIN_MIN));
+                self.lazy.push(LazyTexel {
+                    source: src,
+                    state: LazyState::Pending,
+                    slides: false,
+                    gain,
+                    slide_cover: 0.0,
+                });
+                continue;
+            }
             let (mut change, mut cover) = (Rgb::ZERO, 0.0f32);
             for axis in 0..2 {
                 let (de, dc) = p.slopes.along(axis, p.dual[axis].dot(offset));
                 (change, cover) = (change + de, cover + dc);
                 if turned {
-                    // Where this texel's centre lies in the shared one.
-                    let (de, dc) = shared.sub_texel[src as usize].slopes.along(axis, map.fraction[t][axis]);
+                    let (de, dc) = sub.along(axis, map.fraction[t][axis]);
                     (change, cover) = (change + de, cover + dc);
                 }
             }
-            // No surface in the texel (the parallax leaves the coverages of any as they are).
-            let no_surface = texel.occlusion == 0.0 && texel.occlusion2 == 0.0;
-            if no_surface && texel.behind_cover == 0.0 && texel.hidden_cover == 0.0 {
-                if cover > 0.0 {
-                    texel.behind = change.max(Rgb::ZERO);
-                    texel.behind_cover = cover.min(1.0);
+            self.lazy.push(if cover > 0.0 {
+                LazyTexel {
+                    source: src,
+                    state: LazyState::Pending,
+                    slides: true,
+                    gain: change.max(Rgb::ZERO),
+                    slide_cover: cover.min(1.0),
                 }
             } else {
-                let gain = (Rgb::ONE + change * p.inverse_seen)
-                    .clamp(Rgb::splat(PARALLAX_GAIN_MIN), Rgb::splat(2.0 - PARALLAX_GAIN_MIN));
-                texel.radiance *= gain;
-                texel.radiance2 *= gain;
-                texel.behind *= gain;
-                texel.hidden *= gain;
-            }
-            if no_surface {
-                // Nothing but the rest (or nothing at all): no surface to move or grow.
-                self.texels[t] = texel;
-                continue;
-            }
-            // Depths shift by the offset along the direction. Coverage stays: the
-            // parallax above moves what the centre sees across the texels, and an item
-            // smaller than a texel grows into its neighbours; growing what a texel only
-            // partly covers by (t/(t − shift))² as well, as the import did before the
-            // gradient, counted a surface's approach twice where its splats tile the
-            // texels partly (the Cornell box: 1.52 % factorized with both, 1.48 %
-            // without).
-            let shift = offset.dot(*world);
-            texel.depth -= shift;
-            texel.depth2 -= shift;
+                // Nothing slides in: the shared texel as it is.
+                LazyTexel { source: src, state: LazyState::Pending, slides: false, gain: Rgb::ONE, slide_cover: 0.0 }
+            });
+        }
+    }
+
+    /// The layers of imported texel `t`, as its shared texel changed by the import, with
+    /// its surfaces moved to the receiver.
+    fn materialize(&mut self, t: usize) {
+        let lazy = self.lazy[t];
+        let src = lazy.source as usize;
+        let mut texel = self.source.texels[src];
+        if lazy.slides {
+            texel.behind = lazy.gain;
+            texel.behind_cover = lazy.slide_cover;
+        } else {
+            texel.radiance *= lazy.gain;
+            texel.radiance2 *= lazy.gain;
+            texel.behind *= lazy.gain;
+            texel.hidden *= lazy.gain;
+        }
+        if texel.occlusion == 0.0 && texel.occlusion2 == 0.0 {
+            // Nothing but the rest (or nothing at all): no surface to move or grow.
             self.texels[t] = texel;
-            if texel.occlusion > 0.0 {
-                let f = &half.front[s];
-                self.front[t] = SplatSurface { point: f.point - offset, ..*f };
+            return;
+        }
+        // Depths shift by the offset along the direction. Coverage stays: the parallax
+        // moves what the centre sees across the texels, and an item smaller than a texel
+        // grows into its neighbours; growing what a texel only partly covers by
+        // (t/(t − shift))² as well, as the import did before the gradient, counted a
+        // surface's approach twice where its splats tile the texels partly (the Cornell
+        // box: 1.52 % factorized with both, 1.48 % without).
+        let offset = self.import_offset;
+        let shift = offset.dot(self.import_maps[self.import_slot].world[t]);
+        texel.depth -= shift;
+        texel.depth2 -= shift;
+        self.texels[t] = texel;
+        if texel.occlusion > 0.0 {
+            let f = &self.source.front[src];
+            self.front[t] = SplatSurface { point: f.point - offset, ..*f };
+        }
+        if texel.occlusion2 > 0.0 {
+            let f = &self.source.front2[src];
+            self.front2[t] = SplatSurface { point: f.point - offset, ..*f };
+        }
+    }
+
+    /// Texel `t` about to take a splat: its own from now on, its layers taken from the
+    /// import first if they are not there yet.
+    #[inline]
+    fn own(&mut self, t: usize) {
+        match self.lazy[t].state {
+            LazyState::Pending => self.materialize(t),
+            LazyState::Read => {}
+            LazyState::Own => return,
+        }
+        self.lazy[t].state = LazyState::Own;
+        self.owned.push(t as u32);
+    }
+
+    /// Takes the layers of the imported texels that a splatted texel's composite reads
+    /// (its four neighbours, for [`Self::interior_fill`]), and with `all`, of every
+    /// texel; they still integrate as imported.
+    fn settle(&mut self, all: bool) {
+        if !self.importing {
+            return;
+        }
+        let r = self.res;
+        let settle_around = |mb: &mut Microbuffer, t: usize| {
+            let (i, j) = (t % r, t / r);
+            let around = [
+                (i > 0).then(|| t - 1),
+                (i + 1 < r).then_some(t + 1),
+                (j > 0).then(|| t - r),
+                (j + 1 < r).then_some(t + r),
+            ];
+            for n in around.into_iter().flatten() {
+                if mb.lazy[n].state == LazyState::Pending {
+                    mb.materialize(n);
+                    mb.lazy[n].state = LazyState::Read;
+                }
             }
-            if texel.occlusion2 > 0.0 {
-                let f = &half.front2[s];
-                self.front2[t] = SplatSurface { point: f.point - offset, ..*f };
+        };
+        if all {
+            for t in 0..self.lazy.len() {
+                if self.lazy[t].state == LazyState::Pending {
+                    self.materialize(t);
+                    self.lazy[t].state = LazyState::Read;
+                }
+            }
+        } else {
+            for k in 0..self.owned.len() {
+                settle_around(self, self.owned[k] as usize);
             }
         }
+    }
+
+    /// Makes every texel's layers readable in `texels` (after an import they are taken
+    /// only where a splat lands), for inspecting a buffer.
+    pub fn materialize_all(&mut self) {
+        self.settle(true);
+    }
+
+    /// Makes every imported texel its own, composited as a splatted one is: the import
+    /// as it was before it was lazy, for the tests to compare with.
+    #[cfg(test)]
+    fn own_all(&mut self) {
+        self.settle(true);
+        if self.importing {
+            for (t, lazy) in self.lazy.iter_mut().enumerate() {
+                if lazy.state != LazyState::Own {
+                    lazy.state = LazyState::Own;
+                    self.owned.push(t as u32);
+                }
+            }
+        }
+    }
+
+    /// Energy and covered share of imported texel `t` that no splat landed on: its
+    /// shared texel's composite, changed by the import.
+    #[inline]
+    fn imported_composite(&self, t: usize) -> (Rgb, f32) {
+        let lazy = &self.lazy[t];
+        let src = lazy.source as usize;
+        if lazy.slides {
+            // An empty texel with the rest slid in (no surface: nothing of composite's
+            // but the rest's share, as there).
+            let texel = &self.source.texels[src];
+            let share = seen_share(texel.occlusion, lazy.slide_cover);
+            return (texel.radiance + share * lazy.gain, texel.coverage + share * lazy.slide_cover);
+        }
+        let (energy, cover) = self.source.composite[src];
+        (energy * lazy.gain, cover)
     }
 
     /// Makes the import map for the current frame and `shared`'s axis, under `key`, in
@@ -913,6 +1190,7 @@ impl Microbuffer {
         map.world.clear();
         map.source.clear();
         map.fraction.clear();
+        map.reads_second_half = false;
         // With the receiver's normal the shared axis, the frames are the same and each
         // texel centre falls in the same texel of the first half (half a texel from any
         // border, far beyond rounding): no need to map it.
@@ -925,6 +1203,7 @@ impl Microbuffer {
                 continue;
             }
             let k = usize::from(world.dot(axis) < 0.0);
+            map.reads_second_half |= k == 1;
             let uv = hemisphere_to_square(shared.halves[k].to_local(world)) * res;
             let (i, j) = ((uv.x as usize).min(self.res - 1), (uv.y as usize).min(self.res - 1));
             map.source.push((k * n + j * self.res + i) as u32);
@@ -1102,6 +1381,9 @@ impl Microbuffer {
     fn write(&mut self, t: usize, a: f32, o: f32, l: Rgb, z: f32, surface: &SplatSurface) {
         if o <= 0.0 {
             return;
+        }
+        if self.importing {
+            self.own(t);
         }
         if self.texels[t].occlusion == 0.0 {
             self.set_front(t, a, o, l, z, surface);
@@ -1392,12 +1674,17 @@ impl Microbuffer {
     }
 
     /// Irradiance and open fraction of the buffer.
-    pub fn integrate(&self, layout: &Layout) -> Integral {
+    pub fn integrate(&mut self, layout: &Layout) -> Integral {
         let mut e = Rgb::ZERO;
         let mut covered = 0.0f32;
+        self.settle(false);
         for t in 0..self.texels.len() {
             let w = layout.cos_weight[t];
-            let (energy, cover) = self.composite(t);
+            let (energy, cover) = if self.importing && self.lazy[t].state != LazyState::Own {
+                self.imported_composite(t)
+            } else {
+                self.composite(t)
+            };
             e += energy * w;
             covered += cover * w;
         }
@@ -1518,6 +1805,8 @@ mod tests {
                 half.front_depth_sum[t] = texel.depth;
             }
         }
+        let res = shared.halves[0].res;
+        shared.finish(&Layout::new(res), true);
     }
 
     #[test]
@@ -1546,6 +1835,8 @@ mod tests {
             let mut fresh = Microbuffer::new(8);
             fresh.import(&l, &shared, origin, *n);
             reused.import(&l, &shared, origin, *n);
+            fresh.materialize_all();
+            reused.materialize_all();
             assert_eq!(
                 fresh.texels.iter().map(|x| x.radiance).collect::<Vec<_>>(),
                 reused.texels.iter().map(|x| x.radiance).collect::<Vec<_>>(),
@@ -1561,6 +1852,100 @@ mod tests {
     }
 
     #[test]
+    fn a_lazy_import_integrates_as_the_eager_one_did() {
+        // A far field of patches at distances 3 to 6 in every direction around the
+        // centre, some behind others (second layers, rests), and a wall across the axis;
+        // receivers around the centre, turned and not, each with near splats of its own
+        // on top and splats beyond the wall: taking only the splatted texels' layers
+        // (and their neighbours') must integrate as taking every texel's did, up to
+        // rounding.
+        let l = Layout::new(16);
+        let mut shared = SphereBuffer::new(16);
+        let (centre, axis) = (Vec3::new(0.3, -0.1, 0.2), Vec3::new(0.0, 0.6, 0.8));
+        shared.reset(centre, axis);
+        let mut rng = crate::rng::Pcg32::new(7, 3);
+        let unit = |rng: &mut crate::rng::Pcg32| {
+            let (z, phi): (f32, f32) = (2.0 * rng.next_f32() - 1.0, std::f32::consts::TAU * rng.next_f32());
+            let s = (1.0 - z * z).max(0.0).sqrt();
+            (Vec3::new(s * phi.cos(), s * phi.sin(), z), rng.next_f32())
+        };
+        for k in 0..600 {
+            let (dir, u) = unit(&mut rng);
+            if dir.dot(axis) > 0.6 {
+                continue; // where the wall below is alone
+            }
+            let v = dir * (3.0 + 3.0 * u);
+            // Patches facing the centre, a fifth turned away (black far sides).
+            let normal = if k % 5 == 0 { dir } else { -dir };
+            let light = if k % 5 == 0 { Rgb::ZERO } else { Rgb::new(u, 1.0 - u, 0.5) };
+            let surface = SplatSurface { point: v, normal, tolerance: 0.05, disk_radius: 0.0 };
+            let half = shared.half_for(v);
+            let local = half.to_local(v) / v.length();
+            half.splat_square(&l, local, v.length(), 0.01 + 0.02 * u, light, &surface);
+        }
+        // And a wall across the axis, of many patches smaller than a texel: one surface
+        // that covers its texels partly, whose texels' composites fill their gaps.
+        let (t, b) = orthonormal_basis(axis);
+        for _ in 0..4000 {
+            let (u, w) = (12.0 * rng.next_f32() - 6.0, 12.0 * rng.next_f32() - 6.0);
+            let v = axis * 4.0 + t * u + b * w;
+            let surface = SplatSurface { point: v, normal: -axis, tolerance: 0.05, disk_radius: 0.0 };
+            let half = shared.half_for(v);
+            let local = half.to_local(v) / v.length();
+            let omega = 0.06 * l.texel_solid_angle * 16.0 / v.length_squared();
+            half.splat_square(&l, local, v.length(), omega, Rgb::new(0.2, 0.4, 0.9), &surface);
+        }
+        shared.finish(&l, true);
+        let near = |mb: &mut Microbuffer| {
+            for k in 0..3 {
+                let v = Vec3::new(0.2 * k as f32 - 0.2, 0.1, 0.3) + axis * 0.2;
+                let surface = SplatSurface { point: v, normal: -v.normalize(), tolerance: 0.01, disk_radius: 0.05 };
+                let local = mb.to_local(v) / v.length();
+                mb.splat_square(&l, local, v.length(), 0.05, Rgb::splat(0.7), &surface);
+            }
+            // Splats beyond the wall, behind what the import holds there (a frontier node
+            // far for this receiver): their texels' composites read their imported
+            // neighbours' layers.
+            for k in 0..64 {
+                let v = (axis + t * (0.15 * (k % 8) as f32 - 0.5) + b * (0.15 * (k / 8) as f32 - 0.5)) * 9.0;
+                let surface = SplatSurface { point: v, normal: -axis, tolerance: 0.05, disk_radius: 0.0 };
+                let local = mb.to_local(v) / v.length();
+                mb.splat_square(&l, local, v.length(), 0.01, Rgb::splat(0.3), &surface);
+            }
+        };
+        let mut eager = Microbuffer::new(16);
+        let (mut owned, mut filled) = (0, 0);
+        for (offset, normal) in [
+            (Vec3::ZERO, axis),
+            (Vec3::new(0.05, 0.0, -0.03), axis),
+            (Vec3::new(-0.04, 0.03, 0.0), Vec3::new(0.2, 0.5, 0.8).normalize()),
+            (Vec3::new(0.0, -0.05, 0.05), Vec3::new(-0.3, 0.6, 0.7).normalize()),
+        ] {
+            // A fresh buffer: what an import leaves out of `texels` is then empty, not
+            // the last receiver's alike layers.
+            let mut lazy = Microbuffer::new(16);
+            lazy.import(&l, &shared, centre + offset, normal);
+            near(&mut lazy);
+            owned += lazy.owned.len();
+            let got = lazy.integrate(&l);
+            // Splatted texels inside the wall's outline, whose composite reads the
+            // neighbours (which the import alone never takes).
+            filled += lazy.owned.iter().filter(|&&t| lazy.interior_fill(t as usize).is_some()).count();
+            eager.import(&l, &shared, centre + offset, normal);
+            eager.own_all();
+            near(&mut eager);
+            let want = eager.integrate(&l);
+            let tolerance = 1e-5 * want.irradiance.max_element();
+            assert!(
+                (got.irradiance - want.irradiance).abs().max_element() <= tolerance
+                    && (got.ambient - want.ambient).abs() <= 1e-5,
+                "offset {offset}, normal {normal}: lazy {got:?}, eager {want:?}"
+            );
+        }
+        assert!(owned > 0 && filled > 0, "{owned} texels splatted, {filled} of them filled inside the wall");
+    }
+
+    #[test]
     fn a_receiver_facing_the_shared_axis_imports_it_texel_for_texel() {
         // Any tilt: the first half's frame is the receiver's own, so nothing is resampled
         // (a fixed world frame would lose some texels and double others).
@@ -1572,6 +1957,7 @@ mod tests {
         fill_distinct(&mut shared);
         let mut mb = Microbuffer::new(16);
         mb.import(&l, &shared, centre, axis);
+        mb.materialize_all();
         for t in 0..256 {
             assert_eq!(mb.texels[t].radiance, shared.halves[0].texels[t].radiance, "texel {t}");
         }
@@ -1602,6 +1988,7 @@ mod tests {
         let seen = |offset: Vec3| {
             let mut mb = Microbuffer::new(16);
             mb.import(&l, &shared, centre + offset, axis);
+            mb.materialize_all();
             (mb.texels.iter().map(|x| x.radiance.x).collect::<Vec<f32>>(), mb.integrate(&l).irradiance.x)
         };
         let (at_centre, irradiance) = seen(Vec3::ZERO);

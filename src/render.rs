@@ -642,7 +642,7 @@ fn neighbour_mean(
 }
 
 /// Most bytes of kept cluster cuts per worker ([`KeptCut`]): a cut's two R×R buffers
-/// take [`SphereBuffer::bytes`], 624·R² (160 kB at R 16; and 20·R² of scratch once cut),
+/// take [`SphereBuffer::bytes`], 640·R² (160 kB at R 16; and 20·R² of scratch once cut),
 /// so a tile keeps up to 32 cuts at R 16 (it makes about 9), 2 at R 64, and always at
 /// least one.
 const KEPT_CUT_BYTES: usize = 5 << 20;
@@ -750,7 +750,7 @@ pub fn microbuffer_at(
 
 /// The irradiance a receiver's microbuffer `mb` gathers and the one its ray-cast view
 /// `truth` ([`microbuffer_at`]) gives, each the cosine-weighted sum over the texels.
-pub fn irradiances(mb: &Microbuffer, layout: &Layout, truth: &[Rgb]) -> (Rgb, Rgb) {
+pub fn irradiances(mb: &mut Microbuffer, layout: &Layout, truth: &[Rgb]) -> (Rgb, Rgb) {
     let ray_cast = truth.iter().zip(&layout.cos_weight).map(|(&l, &w)| l * w).sum();
     (mb.integrate(layout).irradiance, ray_cast)
 }
@@ -806,8 +806,8 @@ pub fn audit(
         .filter_map(|&(x, y)| {
             let found = microbuffer_at(scene, camera, params, x, y);
             progress.advance(1);
-            let (mb, layout, truth) = found?;
-            let (gathered, ray_cast) = irradiances(&mb, &layout, &truth);
+            let (mut mb, layout, truth) = found?;
+            let (gathered, ray_cast) = irradiances(&mut mb, &layout, &truth);
             Some(AuditSample { pixel: (x, y), position: mb.origin(), normal: mb.normal(), gathered, ray_cast })
         })
         .collect()

@@ -517,7 +517,7 @@ fn write_microbuffer(
     if x >= camera.width || y >= camera.height {
         bail!("--microbuffer {x},{y} is outside the {}x{} image of shot {shot}", camera.width, camera.height);
     }
-    let Some((mb, layout, truth)) = render::microbuffer_at(refs, camera, params, x, y) else {
+    let Some((mut mb, layout, truth)) = render::microbuffer_at(refs, camera, params, x, y) else {
         bail!("--microbuffer {x},{y}: that pixel of shot {shot} sees no surface (or there is no tree)");
     };
     let res = mb.res;
@@ -562,7 +562,7 @@ fn write_microbuffer(
     };
     image_io::write_exr(&out.join(format!("{stem}.truth.exr")), &truth_img)?;
     image_io::write_png(&out.join(format!("{stem}.truth.png")), res, res, &seen, 1.0)?;
-    let (got, want) = render::irradiances(&mb, &layout, &truth);
+    let (got, want) = render::irradiances(&mut mb, &layout, &truth);
     // A receiver that ray casting finds unlit (a dark room behind a wall) has no ratio:
     // dividing by the smallest float printed a 37-digit number for the leak.
     let ratio = match want.element_sum() {
