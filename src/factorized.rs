@@ -46,17 +46,19 @@
 //! receiver's cosine. The import is lazy: a texel takes the shared texel's layers only
 //! when a splat of the receiver's own lands on it (one texel in ten in the Cornell box),
 //! and the others integrate as their shared texel's composite, made once per cut, times
-//! the parallax's gain (12–30 % less factorized gather time). The price of sharing: the far field is seen from c, not from the
-//! receiver, so each far splat's direction is off by up to ε radians and its solid
-//! angle by up to about 2ε (the receiver is nearer or farther by up to ρ). Uncorrected,
-//! that is a ramp of error across every cluster, which shows as blocks and moves from
-//! frame to frame. The import corrects it to first order with each shared texel's parallax
-//! ([`SphereBuffer::finish`], after Ward and Heckbert's translational irradiance
-//! gradients): what the receiver at c + δ sees in direction ω is what c sees at
-//! ω + δ⊥/s, s the depth there, so each texel's light changes by its differences to
-//! its neighbours, each over the nearer depth of the two, times the shift in texels;
-//! what slides into an empty texel covers it, so that an outline against nothing moves
-//! and an item smaller than a texel grows as the receiver nears it. Cornell box (512²,
+//! the parallax's gain (a fifth less factorized gather time in the Cornell box at 512²;
+//! less in Sponza, whose time goes to splatting). The price of sharing: the far field
+//! is seen from c, not from the receiver, so each far splat's direction is off by up
+//! to ε radians and its solid angle by up to about 2ε (the receiver is nearer or
+//! farther by up to ρ). Uncorrected, that is a ramp of error across every cluster,
+//! which shows as blocks and moves from frame to frame. The import corrects it to first
+//! order with each shared texel's parallax ([`SphereBuffer::finish`], after Ward and
+//! Heckbert's translational irradiance gradients): what the receiver at c + δ sees in
+//! direction ω is what c sees at ω + δ⊥/s, s the depth there, so each texel's light
+//! changes by its differences to its neighbours, each over the nearer depth of the
+//! two, times the shift in texels; what slides into an empty texel covers it, so that
+//! an outline against nothing moves and an item smaller than a texel grows as the
+//! receiver nears it. Cornell box (512²,
 //! 4 spp, against a 4096-spp reference): 1.58 % → 1.49 % mean relative error factorized
 //! (1.43 % per receiver), 1.57 % → 1.49 % by default; flicker of the 10-frame pan at
 //! 1 spp 0.0427 → 0.0421 factorized and 0.0422 → 0.0420 by default (0.0388 per receiver;
