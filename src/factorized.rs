@@ -341,6 +341,8 @@ pub fn cluster_cut(
     frontier.clear();
     let nodes = &tree.nodes;
     if nodes.is_empty() {
+        // Nothing to share, but finished all the same, for the members to import.
+        shared.finish(layout, false);
         return;
     }
     let (c, rho) = (bounds.centre, bounds.radius);

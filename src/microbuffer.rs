@@ -408,7 +408,8 @@ struct ImportSource {
 }
 
 impl ImportSource {
-    /// Copies half `k` of `shared` (once per cut: its receivers come in a row).
+    /// Copies half `k` of `shared`: once per cut, as a cut's members come in a row (a
+    /// receiver joining a kept cut may switch between cuts, each switch a copy).
     fn copy_half(&mut self, shared: &SphereBuffer, k: usize) {
         let half = &shared.halves[k];
         let n = half.texels.len();
@@ -440,8 +441,8 @@ struct LazyTexel {
     /// The shared texel (half · R² + index).
     source: u32,
     state: LazyState,
-    /// Whether the texel is the shared one with `slide` slid into it (an empty shared
-    /// texel), rather than the shared one's light times `gain`.
+    /// Whether the texel is the shared one with light slid into it (an empty shared
+    /// texel: `gain` and `slide_cover`), rather than the shared one's light times `gain`.
     slides: bool,
     /// The gain on every layer's light, or for a texel that slides, the energy slid in.
     gain: Rgb,
@@ -502,8 +503,9 @@ pub struct SphereBuffer {
     /// Each texel's energy, covered share and depth, for `finish` (kept to reuse the
     /// allocation).
     scratch: Vec<(Rgb, f32, f32)>,
-    /// Per texel of both halves, its energy and covered share ([`Microbuffer::composite`]),
-    /// for imports to integrate the texels no splat of theirs lands on.
+    /// Per texel of the first half, and of the second for a cut finished with both, its
+    /// energy and covered share ([`Microbuffer::composite`]), for imports to integrate
+    /// the texels no splat of theirs lands on.
     composite: Vec<(Rgb, f32)>,
     /// Which finished cut the buffer holds: a number no other `finish` in the process
     /// gives (0 before the first), by which a receiver's buffer knows it has a copy.
@@ -679,6 +681,9 @@ impl SphereBuffer {
     /// whose normal is the axis (a flat cluster's) never look there and import texel
     /// for texel, and those within rounding of it look there only in texels at their
     /// horizon.
+    ///
+    /// Also each texel's composite (for the imports' untouched texels) and the cut's id,
+    /// by which a receiver's buffer knows whether its copy is of this cut.
     pub fn finish(&mut self, layout: &Layout, both_halves: bool) {
         let res = self.halves[0].res;
         let n = res * res;
@@ -943,9 +948,9 @@ impl Microbuffer {
         v.x * self.frame[0] + v.y * self.frame[1] + v.z * self.frame[2]
     }
 
-    /// Resets the buffer for a receiver at `origin` with unit `normal` and fills it with
-    /// what `shared` holds in each texel's direction: the far field a receiver cluster
-    /// shares ([`SphereBuffer`]), seen from a receiver near its centre. Each texel takes
+    /// Sets the buffer up for a receiver at `origin` with unit `normal` as holding what
+    /// `shared` (finished) holds in each texel's direction: the far field a receiver
+    /// cluster shares ([`SphereBuffer`]), seen from a receiver near its centre. Each texel takes
     /// the shared texel its centre direction falls in (both maps have texels of 2π/R² sr,
     /// so a texel's energy carries over), its light changed by the texel's parallax
     /// gradient for the receiver's offset from the centre ([`SphereBuffer::finish`])
@@ -953,16 +958,24 @@ impl Microbuffer {
     /// texel its centre falls (`SubTexel`); depths shift by the offset along the
     /// direction.
     ///
-    /// Lazily: here each texel gets only its shared texel and the change to it. A texel
-    /// that no splat of the receiver's own lands on (nine in ten of the Cornell box's)
-    /// integrates as its shared texel's composite, made once per cut, times the change;
-    /// one that a splat lands on takes its layers and surfaces first (`materialize`), as
-    /// the import made them for every texel before, at 38 % of the factorized gather's
-    /// time. The two differ only where a shared texel's layering depends on the side of
-    /// a far surface's plane the receiver is on, which the centre decides for it.
+    /// Lazily: here each texel gets only its shared texel and the change to it, and
+    /// `texels` keeps whatever it held. A texel that no splat of the receiver's own lands
+    /// on (nine in ten of the Cornell box's) integrates as its shared texel's composite,
+    /// made once per cut, times the change; one that a splat lands on takes its layers
+    /// and surfaces first (`materialize`), as the import made them for every texel
+    /// before (at 38 % of the factorized gather's time). So an untouched texel's
+    /// layering is decided as the centre sees it, in the shared map: whether it lies
+    /// inside a far surface's outline (and its gaps are filled) by its shared
+    /// neighbours, not by the receiver's (which its own splats change, and a turned
+    /// frame resamples), and which side of a far surface's plane the receiver is on by
+    /// the centre's. Where splats of the receiver's lie beside a far wall, an untouched
+    /// texel of the wall thus stays filled instead of letting what lies behind the wall
+    /// show through its gaps.
     pub fn import(&mut self, layout: &Layout, shared: &SphereBuffer, origin: Vec3, normal: Vec3) {
         debug_assert_eq!(shared.halves[0].res, self.res, "a shared far field of another resolution");
         debug_assert!(shared.id != 0, "an import from a far field not finished");
+        // (Unfinished, in a release build, it is copied anew each time, stale composites
+        // and all, rather than read from the copy of another cut.)
         let (t, b) = orthonormal_basis(normal);
         self.frame = [t, b, normal];
         self.origin = origin;
@@ -973,7 +986,7 @@ impl Microbuffer {
             Some(k) => k,
             None => self.map_import(layout, shared, key),
         };
-        if self.source.id != shared.id {
+        if self.source.id != shared.id || shared.id == 0 {
             self.source.id = shared.id;
             self.source.copied = [false; 2];
         }
@@ -1138,7 +1151,10 @@ impl Microbuffer {
     }
 
     /// Makes every texel's layers readable in `texels` (after an import they are taken
-    /// only where a splat lands), for inspecting a buffer.
+    /// only where a splat lands), for inspecting a buffer. (What those untouched texels
+    /// integrate to is still their shared texel's composite, which their layers'
+    /// [`Self::texel_energy`] in the receiver's map may differ from: see
+    /// [`Self::import`].)
     pub fn materialize_all(&mut self) {
         self.settle(true);
     }
@@ -1673,7 +1689,9 @@ impl Microbuffer {
         tested
     }
 
-    /// Irradiance and open fraction of the buffer.
+    /// Irradiance and open fraction of the buffer. After an import, first takes the
+    /// layers of the untouched texels that splatted texels' composites read (hence
+    /// `&mut`).
     pub fn integrate(&mut self, layout: &Layout) -> Integral {
         let mut e = Rgb::ZERO;
         let mut covered = 0.0f32;
@@ -1851,60 +1869,70 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_lazy_import_integrates_as_the_eager_one_did() {
-        // A far field of patches at distances 3 to 6 in every direction around the
-        // centre, some behind others (second layers, rests), and a wall across the axis;
-        // receivers around the centre, turned and not, each with near splats of its own
-        // on top and splats beyond the wall: taking only the splatted texels' layers
-        // (and their neighbours') must integrate as taking every texel's did, up to
-        // rounding.
-        let l = Layout::new(16);
-        let mut shared = SphereBuffer::new(16);
-        let (centre, axis) = (Vec3::new(0.3, -0.1, 0.2), Vec3::new(0.0, 0.6, 0.8));
+    /// A cut's far field for the lazy-import tests: patches at distances 3 to 6 in every
+    /// direction around `centre` but near `axis`, some turned away (black far sides),
+    /// and a wall across the axis at distance 4 of patches smaller than a texel (one
+    /// surface covering its texels partly, whose composites fill their gaps).
+    fn far_field_with_a_wall(l: &Layout, centre: Vec3, axis: Vec3, both_halves: bool, seed: u64) -> SphereBuffer {
+        let mut shared = SphereBuffer::new(l.res);
         shared.reset(centre, axis);
-        let mut rng = crate::rng::Pcg32::new(7, 3);
-        let unit = |rng: &mut crate::rng::Pcg32| {
-            let (z, phi): (f32, f32) = (2.0 * rng.next_f32() - 1.0, std::f32::consts::TAU * rng.next_f32());
-            let s = (1.0 - z * z).max(0.0).sqrt();
-            (Vec3::new(s * phi.cos(), s * phi.sin(), z), rng.next_f32())
-        };
-        for k in 0..600 {
-            let (dir, u) = unit(&mut rng);
-            if dir.dot(axis) > 0.6 {
-                continue; // where the wall below is alone
-            }
-            let v = dir * (3.0 + 3.0 * u);
-            // Patches facing the centre, a fifth turned away (black far sides).
-            let normal = if k % 5 == 0 { dir } else { -dir };
-            let light = if k % 5 == 0 { Rgb::ZERO } else { Rgb::new(u, 1.0 - u, 0.5) };
+        let mut rng = crate::rng::Pcg32::new(seed, 3);
+        let splat = |shared: &mut SphereBuffer, v: Vec3, normal: Vec3, omega: f32, light: Rgb| {
             let surface = SplatSurface { point: v, normal, tolerance: 0.05, disk_radius: 0.0 };
             let half = shared.half_for(v);
             let local = half.to_local(v) / v.length();
-            half.splat_square(&l, local, v.length(), 0.01 + 0.02 * u, light, &surface);
+            half.splat_square(l, local, v.length(), omega, light, &surface);
+        };
+        for k in 0..600 {
+            let (z, phi): (f32, f32) = (2.0 * rng.next_f32() - 1.0, std::f32::consts::TAU * rng.next_f32());
+            let u = rng.next_f32();
+            let dir =
+                Vec3::new((1.0 - z * z).max(0.0).sqrt() * phi.cos(), (1.0 - z * z).max(0.0).sqrt() * phi.sin(), z);
+            if dir.dot(axis) > 0.6 {
+                continue; // where the wall is alone
+            }
+            let light = if k % 5 == 0 { Rgb::ZERO } else { Rgb::new(u, 1.0 - u, 0.5) };
+            splat(&mut shared, dir * (3.0 + 3.0 * u), if k % 5 == 0 { dir } else { -dir }, 0.01 + 0.02 * u, light);
         }
-        // And a wall across the axis, of many patches smaller than a texel: one surface
-        // that covers its texels partly, whose texels' composites fill their gaps.
         let (t, b) = orthonormal_basis(axis);
         for _ in 0..4000 {
             let (u, w) = (12.0 * rng.next_f32() - 6.0, 12.0 * rng.next_f32() - 6.0);
             let v = axis * 4.0 + t * u + b * w;
-            let surface = SplatSurface { point: v, normal: -axis, tolerance: 0.05, disk_radius: 0.0 };
-            let half = shared.half_for(v);
-            let local = half.to_local(v) / v.length();
-            let omega = 0.06 * l.texel_solid_angle * 16.0 / v.length_squared();
-            half.splat_square(&l, local, v.length(), omega, Rgb::new(0.2, 0.4, 0.9), &surface);
+            splat(
+                &mut shared,
+                v,
+                -axis,
+                0.06 * l.texel_solid_angle * 16.0 / v.length_squared(),
+                Rgb::new(0.2, 0.4, 0.9),
+            );
         }
-        shared.finish(&l, true);
-        let near = |mb: &mut Microbuffer| {
+        shared.finish(l, both_halves);
+        shared
+    }
+
+    #[test]
+    fn a_lazy_import_integrates_as_the_eager_one_did() {
+        // Receivers around the centres of two cuts (one finished with both halves, one
+        // flat, read by a receiver turned 17°, so at its horizon from the second
+        // half), taken in turn by one buffer, each with near splats of its own and
+        // splats beyond the wall: taking only the splatted texels' layers (and their
+        // neighbours') must integrate as taking every texel's did, up to rounding. (With
+        // nothing behind the wall in the far field itself: there the two differ by
+        // design, `Microbuffer::import`.)
+        let l = Layout::new(16);
+        let axis = Vec3::new(0.0, 0.6, 0.8);
+        let (c1, c2) = (Vec3::new(0.3, -0.1, 0.2), Vec3::new(-0.2, 0.1, 0.0));
+        let cuts = [far_field_with_a_wall(&l, c1, axis, true, 7), far_field_with_a_wall(&l, c2, axis, false, 8)];
+        let (t, b) = orthonormal_basis(axis);
+        let own_splats = |mb: &mut Microbuffer| {
             for k in 0..3 {
                 let v = Vec3::new(0.2 * k as f32 - 0.2, 0.1, 0.3) + axis * 0.2;
                 let surface = SplatSurface { point: v, normal: -v.normalize(), tolerance: 0.01, disk_radius: 0.05 };
                 let local = mb.to_local(v) / v.length();
                 mb.splat_square(&l, local, v.length(), 0.05, Rgb::splat(0.7), &surface);
             }
-            // Splats beyond the wall, behind what the import holds there (a frontier node
-            // far for this receiver): their texels' composites read their imported
+            // Beyond the wall, behind what the import holds there (a frontier node far
+            // for this receiver): these texels' composites read their imported
             // neighbours' layers.
             for k in 0..64 {
                 let v = (axis + t * (0.15 * (k % 8) as f32 - 0.5) + b * (0.15 * (k / 8) as f32 - 0.5)) * 9.0;
@@ -1913,36 +1941,43 @@ mod tests {
                 mb.splat_square(&l, local, v.length(), 0.01, Rgb::splat(0.3), &surface);
             }
         };
-        let mut eager = Microbuffer::new(16);
-        let (mut owned, mut filled) = (0, 0);
-        for (offset, normal) in [
-            (Vec3::ZERO, axis),
-            (Vec3::new(0.05, 0.0, -0.03), axis),
-            (Vec3::new(-0.04, 0.03, 0.0), Vec3::new(0.2, 0.5, 0.8).normalize()),
-            (Vec3::new(0.0, -0.05, 0.05), Vec3::new(-0.3, 0.6, 0.7).normalize()),
+        let tilted = |x: f32, y: f32| (axis + t * x + b * y).normalize();
+        // The lazy buffer goes from receiver to receiver and cut to cut, as a worker's
+        // does; the eager one is new for each, as is its copy of the cut.
+        let mut lazy = Microbuffer::new(16);
+        let (mut owned, mut filled, mut flat_second_half) = (0, 0, false);
+        for (cut, offset, normal) in [
+            (0, Vec3::ZERO, axis),
+            (1, Vec3::new(0.02, 0.01, 0.0), tilted(0.3, 0.0)),
+            (0, Vec3::new(0.05, 0.0, -0.03), axis),
+            (1, Vec3::new(-0.03, 0.0, 0.02), axis),
+            (0, Vec3::new(-0.04, 0.03, 0.0), tilted(0.2, -0.1)),
+            (1, Vec3::ZERO, tilted(-0.01, 0.02)),
+            (0, Vec3::new(0.0, -0.05, 0.05), tilted(-0.3, 0.1)),
         ] {
-            // A fresh buffer: what an import leaves out of `texels` is then empty, not
-            // the last receiver's alike layers.
-            let mut lazy = Microbuffer::new(16);
-            lazy.import(&l, &shared, centre + offset, normal);
-            near(&mut lazy);
+            let (shared, centre) = (&cuts[cut], [c1, c2][cut]);
+            lazy.import(&l, shared, centre + offset, normal);
+            flat_second_half |= cut == 1 && lazy.source.copied[1];
+            own_splats(&mut lazy);
             owned += lazy.owned.len();
             let got = lazy.integrate(&l);
             // Splatted texels inside the wall's outline, whose composite reads the
             // neighbours (which the import alone never takes).
             filled += lazy.owned.iter().filter(|&&t| lazy.interior_fill(t as usize).is_some()).count();
-            eager.import(&l, &shared, centre + offset, normal);
+            let mut eager = Microbuffer::new(16);
+            eager.import(&l, shared, centre + offset, normal);
             eager.own_all();
-            near(&mut eager);
+            own_splats(&mut eager);
             let want = eager.integrate(&l);
             let tolerance = 1e-5 * want.irradiance.max_element();
             assert!(
                 (got.irradiance - want.irradiance).abs().max_element() <= tolerance
                     && (got.ambient - want.ambient).abs() <= 1e-5,
-                "offset {offset}, normal {normal}: lazy {got:?}, eager {want:?}"
+                "cut {cut}, offset {offset}, normal {normal}: lazy {got:?}, eager {want:?}"
             );
         }
         assert!(owned > 0 && filled > 0, "{owned} texels splatted, {filled} of them filled inside the wall");
+        assert!(flat_second_half, "the flat cut's second half was never read");
     }
 
     #[test]
