@@ -452,6 +452,18 @@ struct LazyTexel {
 
 const _: () = assert!(std::mem::size_of::<LazyTexel>() == 24);
 
+impl LazyTexel {
+    /// Shared texel `source` with its light times `gain`.
+    fn gained(source: u32, gain: Rgb) -> Self {
+        LazyTexel { source, state: LazyState::Pending, slides: false, gain, slide_cover: 0.0 }
+    }
+
+    /// Empty shared texel `source` with `energy` slid into it, covering `cover`.
+    fn slid(source: u32, energy: Rgb, cover: f32) -> Self {
+        LazyTexel { source, state: LazyState::Pending, slides: true, gain: energy, slide_cover: cover }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum LazyState {
     /// Its layers are not in `texels` yet; it integrates as the shared texel changed.
@@ -695,9 +707,6 @@ impl SphereBuffer {
             for t in 0..n {
                 self.composite[k * n + t] = half.composite(t);
             }
-        }
-        for k in 0..1 + usize::from(both_halves) {
-            let half = &self.halves[k];
             self.scratch.clear();
             self.scratch.extend((0..n).map(|t| {
                 let texel = &half.texels[t];
@@ -1026,13 +1035,7 @@ impl Microbuffer {
                     }
                 }
                 let gain = gain.clamp(Rgb::splat(PARALLAX_GAIN_MIN), Rgb::splat(2.0 - PARALLAX_GAIN_MIN));
-                self.lazy.push(LazyTexel {
-                    source: src,
-                    state: LazyState::Pending,
-                    slides: false,
-                    gain,
-                    slide_cover: 0.0,
-                });
+                self.lazy.push(LazyTexel::gained(src, gain));
                 continue;
             }
             let (mut change, mut cover) = (Rgb::ZERO, 0.0f32);
@@ -1044,17 +1047,10 @@ impl Microbuffer {
                     (change, cover) = (change + de, cover + dc);
                 }
             }
-            self.lazy.push(if cover > 0.0 {
-                LazyTexel {
-                    source: src,
-                    state: LazyState::Pending,
-                    slides: true,
-                    gain: change.max(Rgb::ZERO),
-                    slide_cover: cover.min(1.0),
-                }
-            } else {
+            self.lazy.push(match cover > 0.0 {
+                true => LazyTexel::slid(src, change.max(Rgb::ZERO), cover.min(1.0)),
                 // Nothing slides in: the shared texel as it is.
-                LazyTexel { source: src, state: LazyState::Pending, slides: false, gain: Rgb::ONE, slide_cover: 0.0 }
+                false => LazyTexel::gained(src, Rgb::ONE),
             });
         }
     }
@@ -1120,33 +1116,32 @@ impl Microbuffer {
         if !self.importing {
             return;
         }
-        let r = self.res;
-        let settle_around = |mb: &mut Microbuffer, t: usize| {
-            let (i, j) = (t % r, t / r);
-            let around = [
-                (i > 0).then(|| t - 1),
-                (i + 1 < r).then_some(t + 1),
-                (j > 0).then(|| t - r),
-                (j + 1 < r).then_some(t + r),
-            ];
-            for n in around.into_iter().flatten() {
-                if mb.lazy[n].state == LazyState::Pending {
-                    mb.materialize(n);
-                    mb.lazy[n].state = LazyState::Read;
-                }
-            }
-        };
         if all {
             for t in 0..self.lazy.len() {
-                if self.lazy[t].state == LazyState::Pending {
-                    self.materialize(t);
-                    self.lazy[t].state = LazyState::Read;
+                self.read(t);
+            }
+            return;
+        }
+        let r = self.res;
+        for k in 0..self.owned.len() {
+            let t = self.owned[k] as usize;
+            // Those interior_fill reads: none on the map's border.
+            let (i, j) = (t % r, t / r);
+            if i > 0 && j > 0 && i + 1 < r && j + 1 < r {
+                for n in [t - 1, t + 1, t - r, t + r] {
+                    self.read(n);
                 }
             }
-        } else {
-            for k in 0..self.owned.len() {
-                settle_around(self, self.owned[k] as usize);
-            }
+        }
+    }
+
+    /// Imported texel `t`'s layers into `texels` if they are not there yet, for reading;
+    /// it still integrates as imported.
+    #[inline]
+    fn read(&mut self, t: usize) {
+        if self.lazy[t].state == LazyState::Pending {
+            self.materialize(t);
+            self.lazy[t].state = LazyState::Read;
         }
     }
 
