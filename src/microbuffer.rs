@@ -74,6 +74,18 @@
 //! was as low, but the Cornell box came out darker (indirect mean ratio 0.9895 against
 //! 0.9909, 1.46 % per receiver) for a little less on Sponza (11.54 %).
 //!
+//! The same holds when the wall is seen back first (its sheets facing each other, from
+//! the dark room): the back, a far side, is the nearest surface, the side wall's dark
+//! part the second, and its lit part, on the second's plane but beyond the back's,
+//! goes to the hidden rest instead of joining the second layer as more of the side
+//! wall (and displaces a lit part that came first there). Joined, it showed through
+//! the back's gaps in every texel where the back meets the side wall or the floor:
+//! bright diagonals across the dark room's floor, where those junctions fall on the
+//! map's diagonals. The leak with the sheets facing each other fell from 0.113 to 0.097
+//! % by default and from 0.094 to 0.075 % per receiver (facing out, 0.088 and 0.076 %,
+//! unchanged: no far side is the front there); the Cornell box is unchanged (the same
+//! render to 0.00 %, 256², 4 spp), Sponza's atrium 11.57 → 11.58 %.
+//!
 //! Which of two surfaces in a texel is the nearer is decided by their planes where one
 //! lies clearly beyond the other's (away from the receiver, by more than both
 //! tolerances, `Microbuffer::beyond_plane`), and only otherwise by the distances of
@@ -1457,7 +1469,22 @@ impl Microbuffer {
         if self.texels[t].occlusion2 == 0.0 {
             self.set_second(t, a, o, l, z, surface);
         } else if same_surface(&self.front2[t], surface) {
-            self.join_second(t, a, o, l, z);
+            // One surface on both sides of the plane of a front that is a far side: the
+            // back of a thin wall seen first, standing on the side wall or floor that
+            // continues beyond it. The part beyond that plane lies behind the wall, in
+            // the hidden rest, not beside it in the second layer, where it showed
+            // through the back's gaps (module doc). Only behind a far side: behind any
+            // front, Sponza's receivers spread (audit 90th percentile 1.058 → 1.083)
+            // and its error rose 0.08 points.
+            let back = is_far_side(&front, self.texels[t].radiance);
+            match (self.beyond_plane(&front, surface), self.beyond_plane(&front, &self.front2[t])) {
+                (true, false) if back => self.add_hidden(t, a, l, surface),
+                (false, true) if back => {
+                    self.hide_second(t);
+                    self.set_second(t, a, o, l, z, surface);
+                }
+                _ => self.join_second(t, a, o, l, z),
+            }
         } else if z < self.texels[t].depth2 {
             let (ks, kc, ko) = self.take_second(t, &front, surface, is_far_side(surface, l));
             self.set_second(t, a, o, l, z, surface);
@@ -1550,6 +1577,18 @@ impl Microbuffer {
         }
         self.demote_second(t);
         (Rgb::ZERO, 0.0, 0.0)
+    }
+
+    /// Moves the second surface to the hidden rest (a far side goes, as in
+    /// [`Self::add_hidden`]), leaving the second layer empty.
+    #[inline]
+    fn hide_second(&mut self, t: usize) {
+        let x = &mut self.texels[t];
+        if x.occlusion2 > 0.0 && !is_far_side(&self.front2[t], x.radiance2) {
+            x.hidden += x.radiance2;
+            x.hidden_cover += x.coverage2;
+        }
+        (x.radiance2, x.coverage2, x.occlusion2) = (Rgb::ZERO, 0.0, 0.0);
     }
 
     /// Folds the second surface, with what it leaves open of the rest, into the rest;
@@ -2252,6 +2291,18 @@ mod tests {
             splat_in_order(&mut mb, &l, dir, &splats, &order);
             let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
             assert!(e < 1e-4, "order {order:?}: light through the junction: {e}");
+            assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
+        }
+        // The wall seen back first (its sheets facing each other, from the dark room):
+        // the back the nearest, the dark side wall the second layer, and the lit part,
+        // on the side wall's plane but beyond the back's, behind the back, whichever of
+        // the side wall's parts comes first. Joined to the second layer as more of the
+        // side wall, it showed through the back's open half (0.25 here): the bright
+        // diagonals on the dark room's floor in `tests/extreme.rs`.
+        for order in [[1, 2, 3], [1, 3, 2], [3, 1, 2]] {
+            splat_in_order(&mut mb, &l, dir, &splats, &order);
+            let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
+            assert!(e < 1e-4, "order {order:?}: light through the junction behind the back: {e}");
             assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
         }
         // The near sheet splatted by an item whose centre lies off to the side (1.3 away,

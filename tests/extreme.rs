@@ -129,8 +129,10 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// left room only. No path of light reaches the right room, so its render must be black
 /// but for leaks through the wall; the bound is a fraction of the lit room's
 /// brightness. Direct light is exact (0: shadow rays are watertight); gathered light
-/// leaks 0.094–0.113 % with the sheets facing each other and 0.076–0.090 % facing out
-/// (measured, per receiver and by default); by default 0.119 % and 0.092 % before the
+/// leaks 0.075–0.097 % with the sheets facing each other and 0.076–0.088 % facing out
+/// (measured, per receiver and by default); 0.094–0.113 % facing each other before the
+/// side wall's part beyond a back seen first went behind it (`pbgi::microbuffer`);
+/// by default 0.119 % and 0.092 % before the
 /// parallax's gain was held within symmetric bounds, 0.154 % and 0.119 % before the
 /// shared far field's parallax gradient (`pbgi::factorized`); 0.107–0.165 % facing
 /// each other before a back face occluded the receivers standing at its foot
@@ -194,9 +196,9 @@ fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
             eprintln!("thin wall, sheets {sheets} {extra:?}: dark room / lit room = {leak:.2e} (direct {direct:.2e})");
             assert!(lit_mean > 0.1, "the lit room is lit: {lit_mean}");
             assert_eq!(direct, 0.0, "sheets {sheets}: direct light through the wall");
-            // About 25 % above the largest measured (1.13e-3), so that a change that lets
+            // About 25 % above the largest measured (0.97e-3), so that a change that lets
             // more through fails here rather than going unnoticed.
-            assert!(leak < 1.4e-3, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
+            assert!(leak < 1.2e-3, "sheets {sheets}: light leaks through the wall: {leak:.2e} of the lit room");
         }
     }
     // What a dark-room floor receiver gathers, beside ray casting, which finds it unlit:
