@@ -81,10 +81,13 @@
 //! wall (and displaces a lit part that came first there). Joined, it showed through
 //! the back's gaps in every texel where the back meets the side wall or the floor:
 //! bright diagonals across the dark room's floor, where those junctions fall on the
-//! map's diagonals. The leak with the sheets facing each other fell from 0.113 to 0.097
-//! % by default and from 0.094 to 0.075 % per receiver (facing out, 0.088 and 0.076 %,
-//! unchanged: no far side is the front there); the Cornell box is unchanged (the same
-//! render to 0.00 %, 256², 4 spp), Sponza's atrium 11.57 → 11.58 %.
+//! map's diagonals. The leak with the sheets facing each other fell from 0.113 % to
+//! 0.097 % by default and from 0.094 % to 0.075 % per receiver (facing out, where the
+//! sheet facing the dark room is the front, 0.089 % to 0.088 % and 0.076 %); the
+//! Cornell box is unchanged (the same render to 0.00 %, 256², 4 spp), Sponza's atrium
+//! 11.57 → 11.58 % (11.60 → 11.61 % per receiver, audit unchanged). Where the back
+//! comes last, after both parts of the side wall, they have joined the front as one
+//! surface before it displaces them, and the lit part still shows through.
 //!
 //! Which of two surfaces in a texel is the nearer is decided by their planes where one
 //! lies clearly beyond the other's (away from the receiver, by more than both
@@ -1570,9 +1573,7 @@ impl Microbuffer {
         {
             // Displaced by a far side it lies beyond (the floor beyond a wall, splatted
             // before the wall's back came): hidden by it, as had the back come first.
-            let x = &mut self.texels[t];
-            x.hidden += x.radiance2;
-            x.hidden_cover += x.coverage2;
+            self.hide_second(t);
             return (Rgb::ZERO, 0.0, 0.0);
         }
         self.demote_second(t);
@@ -2298,8 +2299,9 @@ mod tests {
         // on the side wall's plane but beyond the back's, behind the back, whichever of
         // the side wall's parts comes first. Joined to the second layer as more of the
         // side wall, it showed through the back's open half (0.25 here): the bright
-        // diagonals on the dark room's floor in `tests/extreme.rs`.
-        for order in [[1, 2, 3], [1, 3, 2], [3, 1, 2]] {
+        // diagonals on the dark room's floor in `tests/extreme.rs`. (With the back last,
+        // after both parts, they have joined the front as one surface: it still leaks.)
+        for order in [[1, 2, 3], [1, 3, 2], [3, 1, 2], [2, 1, 3]] {
             splat_in_order(&mut mb, &l, dir, &splats, &order);
             let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
             assert!(e < 1e-4, "order {order:?}: light through the junction behind the back: {e}");

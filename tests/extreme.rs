@@ -127,33 +127,32 @@ fn cornell_box_renders_alike_at_any_scale_and_far_from_the_origin() {
 /// A closed 4×2×2 box split into two rooms by a wall one surfel radius thick (two
 /// sheets, facing each other or facing out as a thin solid's faces), with a lamp in the
 /// left room only. No path of light reaches the right room, so its render must be black
-/// but for leaks through the wall; the bound is a fraction of the lit room's
-/// brightness. Direct light is exact (0: shadow rays are watertight); gathered light
-/// leaks 0.075–0.097 % with the sheets facing each other and 0.076–0.088 % facing out
+/// but for leaks through the wall; the bound is a fraction of the lit room's brightness.
+/// Direct light is exact (0: shadow rays are watertight); gathered light leaks
+/// 0.075–0.097 % with the sheets facing each other and 0.076–0.088 % facing out
 /// (measured, per receiver and by default); 0.094–0.113 % facing each other before the
-/// side wall's part beyond a back seen first went behind it (`pbgi::microbuffer`);
-/// by default 0.119 % and 0.092 % before the
-/// parallax's gain was held within symmetric bounds, 0.154 % and 0.119 % before the
-/// shared far field's parallax gradient (`pbgi::factorized`); 0.107–0.165 % facing
-/// each other before a back face occluded the receivers standing at its foot
-/// (`pbgi::gather`); 0.110–0.168 % and 0.085–0.166 %
+/// side wall's part beyond a back seen first went behind it (`pbgi::microbuffer`); by
+/// default 0.119 % and 0.092 % before the parallax's gain was held within symmetric
+/// bounds, 0.154 % and 0.119 % before the shared far field's parallax gradient
+/// (`pbgi::factorized`); 0.107–0.165 % facing each other before a back face occluded the
+/// receivers standing at its foot (`pbgi::gather`); 0.110–0.168 % and 0.085–0.166 %
 /// before the nearer of two surfaces in a texel went by their planes where those decide;
 /// 0.12–0.17 % and 0.12–0.19 % before what lies beyond a wall's back went to a rest of
-/// its own behind what meets the wall; 0.12–0.18 % and 0.19–0.26 % before
-/// the gaps between a surface's splats inside its outline closed (`pbgi::microbuffer`),
-/// through which the lit room had shown. Before the tree parted the sheets from the
-/// room they stand in (`pbgi::parting`): 0.26–0.40 % and 0.16–0.27 %; facing out, the
-/// parting moved the 240² rooms 10–13 % up, as the two sheets alone leave gaps in their
-/// coverage that the light behind shows through (0.29–0.43 % and 0.17–0.28 % before a
-/// cluster's plane hid what lies beyond it however wide its tolerance; 0.32–0.45 % and
-/// 0.19–0.29 % before faces meeting at a corner counted as side by side in a texel, not
-/// the wall's back as nested behind the side wall or floor it meets; 0.88–0.96 % before
-/// the microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the
-/// near sheet's splats leave at grazing angles; 0.38–0.49 % facing each other before a
-/// splat beyond the second layer's plane went behind it, where the side walls and the
-/// floor, continuing through the wall into the lit room, had joined the dark room's
-/// nearest surface). The issue asks for no leak: the bound is a guard against it
-/// growing, not the goal.
+/// its own behind what meets the wall; 0.12–0.18 % and 0.19–0.26 % before the gaps
+/// between a surface's splats inside its outline closed (`pbgi::microbuffer`), through
+/// which the lit room had shown. Before the tree parted the sheets from the room they
+/// stand in (`pbgi::parting`): 0.26–0.40 % and 0.16–0.27 %; facing out, the parting
+/// moved the 240² rooms 10–13 % up, as the two sheets alone leave gaps in their coverage
+/// that the light behind shows through (0.29–0.43 % and 0.17–0.28 % before a cluster's
+/// plane hid what lies beyond it however wide its tolerance; 0.32–0.45 % and 0.19–0.29 %
+/// before faces meeting at a corner counted as side by side in a texel, not the wall's
+/// back as nested behind the side wall or floor it meets; 0.88–0.96 % before the
+/// microbuffer kept a second layer, the wall's far sheet, to fill the gaps that the near
+/// sheet's splats leave at grazing angles; 0.38–0.49 % facing each other before a splat
+/// beyond the second layer's plane went behind it, where the side walls and the floor,
+/// continuing through the wall into the lit room, had joined the dark room's nearest
+/// surface). The issue asks for no leak: the bound is a guard against it growing, not
+/// the goal.
 #[test]
 fn light_does_not_leak_through_a_wall_one_surfel_radius_thick() {
     // 20 000 surfels over 48 m² of surface: radius √(48 / (π·20 000)) = 0.0276.
