@@ -1479,10 +1479,13 @@ impl Microbuffer {
             // through the back's gaps (module doc). Only behind a far side: behind any
             // front, Sponza's receivers spread (audit 90th percentile 1.058 → 1.083)
             // and its error rose 0.08 points.
-            let back = is_far_side(&front, self.texels[t].radiance);
-            match (self.beyond_plane(&front, surface), self.beyond_plane(&front, &self.front2[t])) {
-                (true, false) if back => self.add_hidden(t, a, l, surface),
-                (false, true) if back => {
+            let sides = match is_far_side(&front, self.texels[t].radiance) {
+                true => (self.beyond_plane(&front, surface), self.beyond_plane(&front, &self.front2[t])),
+                false => (false, false),
+            };
+            match sides {
+                (true, false) => self.add_hidden(t, a, l, surface),
+                (false, true) => {
                     self.hide_second(t);
                     self.set_second(t, a, o, l, z, surface);
                 }
@@ -2281,30 +2284,35 @@ mod tests {
         // continues beyond the back's plane shows only through what it leaves (in one
         // rest with it, a quarter of the texel's light came through: 0.25).
         // In any order of the wall's sheets after what lies beyond (a factorized far
-        // field comes first), the dark part coming last.
+        // field comes first), the dark part coming last. And the wall seen back first
+        // (its sheets facing each other, from the dark room): the back the nearest, the
+        // dark side wall the second layer, and the lit part, on the side wall's plane
+        // but beyond the back's, behind the back, whichever of the side wall's parts
+        // comes first (the last four orders). Joined to the second layer as more of the
+        // side wall, it showed through the back's open half (0.25 here): the bright
+        // diagonals on the dark room's floor in `tests/extreme.rs`. (With the back last,
+        // after both parts, they have joined the front as one surface: it still leaks.)
         let splats = [
             (1.0, 0.5, Rgb::ZERO, near_sheet),
             (1.05, 0.5, Rgb::ZERO, back),
             (1.1, 0.5, Rgb::ZERO, dark_side),
             (2.0, 0.5, Rgb::ONE, lit_side),
         ];
-        for order in [[0, 1, 2, 3], [3, 0, 1, 2], [3, 1, 0, 2], [0, 3, 1, 2], [2, 0, 1, 3]] {
-            splat_in_order(&mut mb, &l, dir, &splats, &order);
+        let orders: [&[usize]; 9] = [
+            &[0, 1, 2, 3],
+            &[3, 0, 1, 2],
+            &[3, 1, 0, 2],
+            &[0, 3, 1, 2],
+            &[2, 0, 1, 3],
+            &[1, 2, 3],
+            &[1, 3, 2],
+            &[3, 1, 2],
+            &[2, 1, 3],
+        ];
+        for order in orders {
+            splat_in_order(&mut mb, &l, dir, &splats, order);
             let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
             assert!(e < 1e-4, "order {order:?}: light through the junction: {e}");
-            assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
-        }
-        // The wall seen back first (its sheets facing each other, from the dark room):
-        // the back the nearest, the dark side wall the second layer, and the lit part,
-        // on the side wall's plane but beyond the back's, behind the back, whichever of
-        // the side wall's parts comes first. Joined to the second layer as more of the
-        // side wall, it showed through the back's open half (0.25 here): the bright
-        // diagonals on the dark room's floor in `tests/extreme.rs`. (With the back last,
-        // after both parts, they have joined the front as one surface: it still leaks.)
-        for order in [[1, 2, 3], [1, 3, 2], [3, 1, 2], [2, 1, 3]] {
-            splat_in_order(&mut mb, &l, dir, &splats, &order);
-            let (e, c) = (mb.texel_energy(t).x, mb.texel_cover(t));
-            assert!(e < 1e-4, "order {order:?}: light through the junction behind the back: {e}");
             assert!((c - 1.0).abs() < 1e-4, "order {order:?}: {c}");
         }
         // The near sheet splatted by an item whose centre lies off to the side (1.3 away,
